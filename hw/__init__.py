@@ -1,0 +1,1 @@
+"""Targets the tracker drives: the wheel-level simulator and real robots."""

@@ -1,0 +1,47 @@
+# Neobotix MPO-700: four steerable, off-centred (caster) wheels. The values are the paper's Table I.
+# Format: FORMATS.md, "Robot file". Lengths in metres, times in seconds, angles in radians.
+name: mpo700
+
+# Steering joints S_i in the base frame, x forward, y left, in the paper's order:
+# S1 front-right (the coordinating wheel), S2 front-left, S3 rear-left, S4 rear-right.
+wheels:
+  - {x: 0.24, y: -0.19}
+  - {x: 0.24, y: 0.19}
+  - {x: -0.24, y: 0.19}
+  - {x: -0.24, y: -0.19}
+
+caster_offset: 0.045         # d: distance from the steering axis to the wheel's contact point
+wheel_radius: 0.09           # r: converts a wheel's driving velocity into its spin rate
+
+# Bounds the NMPC enforces on every wheel. A number v means [-v, v]; a pair means [min, max].
+limits:
+  drive_velocity: 0.9        # v_iW [m/s]
+  drive_acceleration: 0.5    # a [m/s^2]
+  steer_velocity: 2.0        # ω_i [rad/s]
+
+control:
+  rate_hz: 75                # control steps per second
+  a_init: 0.1                # [m/s^2] open-loop acceleration of Starting
+  k_stop: 1.0                # [1/s] open-loop deceleration gain of Stopping
+  kp: [4.0, 4.0, 2.0]        # K_P on (x, y, θ) of the state trajectory generation
+  kd: [2.0, 2.0, 1.0]        # K_D on (x, y, θ)
+  # Optional FSM settings, shown with their defaults:
+  # start_speed: 0.03        # [m/s] Starting -> Moving once every joint speed |ṗ_iS| reaches this
+  # stop_speed: 0.003        # [m/s] Stopping -> Ready once every joint speed is below this
+  # stop_distance: 0.01      # [m] Moving -> Stopping within this distance of the final pose ...
+  # stop_angle: 0.02         # [rad] ... and this heading error ...
+  # stop_lead: 4.0           # [s] ... and no earlier than this before the reference ends
+  # overrun: 5.0             # [s] Stopping is forced this long after the reference ends
+  # noicr_gain: 3.0          # [1/s] gain steering the wheels to a configuration with an ICR
+  # noicr_tolerance: 0.001   # [rad] NoICR -> Ready when every wheel is this close to its target
+  # dls_damping: 0.01        # damping of the singularity-robust inverse of H(χ)
+
+nmpc:
+  horizon: 5                 # N, steps of the prediction horizon
+  dt: 0.1                    # δ [s], length of one step
+  w_state: 1.0               # scalar or list of n+5 weights on (x, y, θ, β1..βn, v1S, ω): W_χ = I_9
+  w_input: 1.0               # scalar or list of 3 weights on (a, a_ω, ω1): W_u = I_3
+  # Optional, shown with their defaults:
+  # slack_penalty: 1000.0    # weight of the slack variables that soften the bounds
+  # bound_margin: 0.02       # fraction of each bound kept free as a safety margin
+  # sign_epsilon: 0.01       # [m/s] ε of the sign constraints (8)

@@ -1,0 +1,97 @@
+"""Wheel-level kinematic simulator (target `sim`).
+
+Each control period it takes every wheel's commanded steering rate and driving velocity, clamps
+them to the robot's hardware limits, and integrates the full configuration q = (x, y, theta,
+beta_1..beta_n): the steering angles by their rates, the base by the rigid-body twist that best
+fits the wheels (least squares, as odometry does). Wheel commands that no rigid motion explains
+show up as slip, which it reports. It never integrates the controller's reduced model.
+
+Options (all off by default, random ones seeded): first-order steering and drive lag, a command
+latency of whole control periods, and Gaussian measurement noise on pose and steering angles.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from swmrctl.odometry import WheelGeometry, integrate_pose
+
+from .base import Measurement, Target, WheelCommand
+
+
+@dataclass(frozen=True)
+class SimOptions:
+    steer_lag: float = 0.0  # s, time constant of each steering drive (0: ideal)
+    drive_lag: float = 0.0  # s, time constant of each driving motor (0: ideal)
+    latency_steps: int = 0  # control periods between a command and its effect
+    noise_position: float = 0.0  # m, standard deviation of measured x and y
+    noise_heading: float = 0.0  # rad, of measured theta
+    noise_steering: float = 0.0  # rad, of each measured beta_i
+    seed: int = 0
+    substeps: int = 0  # integration substeps per period; 0: 1 when ideal, 10 with lag
+
+    @property
+    def ideal(self) -> bool:
+        return self.steer_lag == 0 and self.drive_lag == 0
+
+
+class Simulator(Target):
+    name = "sim"
+
+    def __init__(self, geometry: WheelGeometry, limits, period: float, pose, beta, options: SimOptions = SimOptions()):
+        self.geometry = geometry
+        self.period = float(period)
+        self.options = options
+        self.limits = limits
+        self.pose = np.array(pose, dtype=float)
+        self.beta = np.array(beta, dtype=float)
+        n = geometry.n
+        self.steer_rate = np.zeros(n)  # actual rates of the drives (differ from commands with lag)
+        self.drive_velocity = np.zeros(n)
+        self.t = 0.0
+        self.slip = 0.0  # largest slip of the last period [m/s]
+        self.clamped = False  # whether the last command exceeded a hardware limit
+        self._pending = deque([WheelCommand.rest(self.beta)] * options.latency_steps)
+        self._rng = np.random.default_rng(options.seed)
+        self.substeps = options.substeps or (1 if options.ideal else 10)
+
+    def measure(self) -> Measurement:
+        o, rng = self.options, self._rng
+        pose = self.pose.copy()
+        beta = self.beta.copy()
+        if o.noise_position:
+            pose[:2] += rng.normal(0.0, o.noise_position, 2)
+        if o.noise_heading:
+            pose[2] += rng.normal(0.0, o.noise_heading)
+        if o.noise_steering:
+            beta += rng.normal(0.0, o.noise_steering, beta.size)
+        return Measurement(self.t, pose, beta)
+
+    def _clamp(self, cmd: WheelCommand) -> tuple[np.ndarray, np.ndarray]:
+        lo_w, hi_w = self.limits.steer_velocity
+        lo_v, hi_v = self.limits.drive_velocity
+        rate = np.clip(cmd.steer_rate, lo_w, hi_w)
+        drive = np.clip(cmd.drive_velocity, lo_v, hi_v)
+        self.clamped = bool(np.any(rate != cmd.steer_rate) or np.any(drive != cmd.drive_velocity))
+        return rate, drive
+
+    def command(self, cmd: WheelCommand) -> None:
+        self._pending.append(cmd)
+        rate_cmd, drive_cmd = self._clamp(self._pending.popleft())
+        h = self.period / self.substeps
+        o = self.options
+        steer_gain = 1.0 - np.exp(-h / o.steer_lag) if o.steer_lag > 0 else 1.0
+        drive_gain = 1.0 - np.exp(-h / o.drive_lag) if o.drive_lag > 0 else 1.0
+        slip = 0.0
+        for _ in range(self.substeps):
+            self.steer_rate += steer_gain * (rate_cmd - self.steer_rate)
+            self.drive_velocity += drive_gain * (drive_cmd - self.drive_velocity)
+            twist, residual = self.geometry.fit_twist(self.beta, self.steer_rate, self.drive_velocity)
+            slip = max(slip, residual)
+            self.pose = integrate_pose(self.pose, twist, h)
+            self.beta = self.beta + self.steer_rate * h
+        self.slip = slip
+        self.t += self.period

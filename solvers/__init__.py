@@ -1,0 +1,73 @@
+"""Registry of NMPC solver backends (after qpsolvers: a name table filled through guarded imports).
+
+Every backend solves the one OCP of swmrctl.ocp; a backend whose package is missing is listed as
+not installed, and asking for it names the extra that installs it.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.metadata
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class BackendInfo:
+    name: str
+    kind: str  # RTI: one QP per control step; SQP: QPs to convergence; NLP: full NLP solver
+    module: str  # solvers.<module>
+    cls: str
+    package: str  # the distribution it needs
+    extra: str | None  # pip extra of swmrctl that installs it (None: always installed)
+    description: str
+
+    def installed(self) -> bool:
+        try:
+            importlib.import_module(self.package.replace("-", "_"))
+        except Exception:
+            return False
+        return True
+
+    def version(self) -> str | None:
+        try:
+            return importlib.metadata.version(self.package)
+        except importlib.metadata.PackageNotFoundError:
+            return None
+
+
+BACKENDS: dict[str, BackendInfo] = {
+    info.name: info
+    for info in [
+        BackendInfo(
+            "clarabel-rti", "RTI", "clarabel_rti", "ClarabelRti", "clarabel", None,
+            "real-time iteration: one Gauss-Newton QP per step, sparse, Clarabel interior point",
+        ),
+    ]
+}
+
+DEFAULT = "clarabel-rti"
+
+
+class BackendUnavailable(Exception):
+    """Unknown backend, or its package is not installed (the message says which extra to install)."""
+
+
+def names() -> list[str]:
+    return list(BACKENDS)
+
+
+def get(name: str) -> BackendInfo:
+    if name not in BACKENDS:
+        raise BackendUnavailable(f"unknown solver '{name}'; available: {', '.join(BACKENDS)}")
+    info = BACKENDS[name]
+    if not info.installed():
+        hint = f"pip install 'swmrctl[{info.extra}]'" if info.extra else f"pip install {info.package}"
+        raise BackendUnavailable(f"solver '{name}' needs the package {info.package}, which is not installed: {hint}")
+    return info
+
+
+def create(name: str, ocp):
+    """Instantiate backend `name` on the OCP."""
+    info = get(name)
+    module = importlib.import_module(f"solvers.{info.module}")
+    return getattr(module, info.cls)(ocp)

@@ -1,0 +1,37 @@
+"""What crosses the boundary between the NMPC and a solver backend."""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+
+from swmrctl.ocp import OCP
+
+
+@dataclass
+class Solution:
+    """A backend's answer for one control step."""
+
+    w: np.ndarray  # new primal iterate (states and inputs of the OCP)
+    slack: np.ndarray  # sigma of every softened constraint (0 where satisfied)
+    ok: bool  # False: do not use w (the tracker falls back)
+    status: str  # the backend's own words, for logs
+    prepare_ms: float  # linearisation / preparation (independent of the new measurement in RTI)
+    solve_ms: float  # the QP or NLP solve itself
+    iterations: int = 1
+
+
+class Backend(ABC):
+    """A way of solving the one OCP. Subclasses never re-derive model, costs or constraints."""
+
+    name: str = ""
+    kind: str = ""  # "RTI", "SQP" or "NLP"
+
+    def __init__(self, ocp: OCP):
+        self.ocp = ocp
+
+    @abstractmethod
+    def solve(self, w_guess: np.ndarray, p: np.ndarray) -> Solution:
+        """Improve w_guess (already shifted, with node 0 set to the measured state) for parameters p."""

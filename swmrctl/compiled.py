@@ -1,0 +1,103 @@
+"""Compile CasADi functions to C once and cache the shared library in the user's cache folder.
+
+A function is keyed by a hash of its generated C source, so any change of robot, OCP or code that
+shapes it gives a new entry; a corrupt entry is rebuilt; two processes compiling the same entry do
+not clash (each compiles into its own temporary file, then renames it atomically). Without a C
+compiler the symbolic function is returned as it is (CasADi's virtual machine: slower, same result).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+import warnings
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import platformdirs
+
+
+def cache_dir() -> Path:
+    root = os.environ.get("SWMRCTL_CACHE_DIR") or platformdirs.user_cache_dir("swmrctl")
+    path = Path(root) / "casadi"
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def compiler() -> str | None:
+    if os.environ.get("SWMRCTL_NO_COMPILE"):
+        return None
+    return shutil.which(os.environ.get("CC", "gcc"))
+
+
+def _load(library: Path, name: str) -> ca.Function:
+    return ca.external(name, str(library))
+
+
+def compile_function(fn: ca.Function, flags: tuple[str, ...] = ("-O2",)) -> ca.Function:
+    """Return a compiled equivalent of fn (or fn itself when no compiler is available)."""
+    cc = compiler()
+    if cc is None:
+        return fn
+    name = fn.name()
+    with tempfile.TemporaryDirectory(prefix="swmrctl-gen-") as tmp:
+        source_name = f"{name}.c"
+        gen = ca.CodeGenerator(source_name, {"with_header": False})
+        gen.add(fn)
+        cwd = os.getcwd()
+        try:
+            os.chdir(tmp)
+            gen.generate()
+        finally:
+            os.chdir(cwd)
+        source = Path(tmp, source_name).read_bytes()
+        key = hashlib.sha256(source + " ".join(flags).encode() + cc.encode()).hexdigest()[:20]
+        library = cache_dir() / f"{name}-{key}.so"
+        if library.exists():
+            try:
+                return _load(library, name)
+            except Exception:  # corrupt or truncated entry: rebuild it
+                library.unlink(missing_ok=True)
+        fd, partial = tempfile.mkstemp(prefix=f"{name}-", suffix=".so.part", dir=cache_dir())
+        os.close(fd)
+        cmd = [cc, *flags, "-fPIC", "-shared", "-o", partial, str(Path(tmp, source_name)), "-lm"]
+        done = subprocess.run(cmd, capture_output=True, text=True)
+        if done.returncode != 0:
+            os.unlink(partial)
+            warnings.warn(f"compiling {name} failed ({done.stderr.strip()[:200]}); using CasADi's virtual machine")
+            return fn
+        os.replace(partial, library)
+    return _load(library, name)
+
+
+class BufferedFunction:
+    """Calls a CasADi function through fixed numpy buffers (no conversions on the hot path).
+
+    `inputs[i]` and `outputs[i]` are flat float64 arrays of each argument's nonzeros (column-major);
+    write the inputs in place, call, read the outputs. The result arrays are reused between calls.
+    """
+
+    def __init__(self, fn: ca.Function):
+        self.function = fn
+        self._buffer, self._eval = fn.buffer()  # the buffer must outlive every evaluation
+        self.inputs = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+        self.outputs = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
+        for i, arr in enumerate(self.inputs):
+            self._buffer.set_arg(i, memoryview(arr))
+        for i, arr in enumerate(self.outputs):
+            self._buffer.set_res(i, memoryview(arr))
+
+    def __call__(self, *args) -> list[np.ndarray]:
+        for dst, src in zip(self.inputs, args):
+            dst[:] = np.ravel(src, order="F")
+        self._eval()
+        return self.outputs
+
+
+def fast(fn: ca.Function) -> BufferedFunction:
+    """Compile (cached) and wrap for buffer calls."""
+    return BufferedFunction(compile_function(fn))

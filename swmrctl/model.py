@@ -1,0 +1,241 @@
+"""Kinematic model of an SWMR with n >= 2 steerable, off-centred wheels (paper Sect. II).
+
+One symbolic CasADi model serves every solver backend and the tracker. Everything that the paper
+prints as a formula is *derived* here by differentiation (NOTES.md: the printed m(chi) is wrong):
+the coordinated wheels' steering rates are total time derivatives of the coordinating functions (6),
+and m(chi), H(chi) of eq. (7) come from differentiating the pose part of model (5) twice.
+
+Conventions (NOTES.md): wheel i's steering joint S_i sits at body coordinates (b_i, a_i) =
+(x forward, y left); wheel 1 is the coordinating wheel; state chi = (x, y, theta, beta_1, v_1S,
+omega), input u = (a, a_omega, omega_1). Each wheel carries a branch sign s_i (s_1 is the sign of
+v_1S) fixed when the NMPC is activated, so that beta_i = atan2(s_i N_i, s_i D_i).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+
+NX = 6  # chi = (x, y, theta, beta_1, v_1S, omega)
+NU = 3  # u = (a, a_omega, omega_1)
+
+
+def wrap_angle(angle):
+    """Wrap to (-pi, pi]; works on numpy arrays and floats."""
+    return np.pi - np.mod(np.pi - np.asarray(angle, dtype=float), 2.0 * np.pi)
+
+
+def _sx_wrap(angle):
+    # atan2(sin, cos) is smooth away from +-pi, so Gauss-Newton Jacobians of wrapped residuals are 1.
+    return ca.atan2(ca.sin(angle), ca.cos(angle))
+
+
+def _sx_angle_difference(y, x, reference):
+    """wrap(atan2(y, x) - reference) without evaluating atan2 twice (rotate (x, y) by -reference)."""
+    c, s = ca.cos(reference), ca.sin(reference)
+    return ca.atan2(y * c - x * s, x * c + y * s)
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """Where the steering joints are (body frame, metres) and the caster offset d."""
+
+    positions: np.ndarray  # shape (n, 2): (b_i, a_i)
+    caster_offset: float
+
+    @property
+    def n(self) -> int:
+        return int(self.positions.shape[0])
+
+
+class SwmrModel:
+    """Symbolic reduced model (5) with coordinating functions (6) for any number of wheels."""
+
+    def __init__(self, geometry: Geometry):
+        if geometry.n < 2:
+            raise ValueError("an SWMR needs at least two wheels")
+        self.geometry = geometry
+        self.n = geometry.n
+        self.b = [float(v) for v in geometry.positions[:, 0]]
+        self.a = [float(v) for v in geometry.positions[:, 1]]
+        self.d = float(geometry.caster_offset)
+        self.chi = ca.SX.sym("chi", NX)
+        self.u = ca.SX.sym("u", NU)
+        self.s = ca.SX.sym("s", self.n)
+
+    # ------------------------------------------------------------------ symbolic building blocks
+    def dynamics(self, chi, u):
+        """Reduced kinematic model (5): chi_dot = f(chi, u)."""
+        x, y, th, b1, v, w = (chi[i] for i in range(NX))
+        a1, bb1 = self.a[0], self.b[0]
+        return ca.vertcat(
+            v * ca.cos(th + b1) + w * (bb1 * ca.sin(th) + a1 * ca.cos(th)),
+            v * ca.sin(th + b1) + w * (-bb1 * ca.cos(th) + a1 * ca.sin(th)),
+            w,
+            u[2],
+            u[0],
+            u[1],
+        )
+
+    def rk4(self, chi, u, h: float, steps: int = 1):
+        """Discrete-time model F: RK4 over h with u held constant."""
+        dt = h / steps
+        for _ in range(steps):
+            k1 = self.dynamics(chi, u)
+            k2 = self.dynamics(chi + dt / 2 * k1, u)
+            k3 = self.dynamics(chi + dt / 2 * k2, u)
+            k4 = self.dynamics(chi + dt * k3, u)
+            chi = chi + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return chi
+
+    def joint_velocity_body(self, chi):
+        """(D_i, N_i): body-frame velocity of every steering joint S_i, each an SX column of length n."""
+        b1, v, w = chi[3], chi[4], chi[5]
+        D = ca.vertcat(*[v * ca.cos(b1) + w * (self.a[0] - ai) for ai in self.a])
+        N = ca.vertcat(*[v * ca.sin(b1) + w * (bi - self.b[0]) for bi in self.b])
+        return D, N
+
+    def steering_angles(self, chi, s):
+        """beta_1 (state) and the coordinating functions (6) for i >= 2, on each wheel's branch s_i."""
+        D, N = self.joint_velocity_body(chi)
+        betas = [chi[3]] + [ca.atan2(s[i] * N[i], s[i] * D[i]) for i in range(1, self.n)]
+        return ca.vertcat(*betas)
+
+    def joint_speeds(self, chi, s):
+        """v_iS: signed speed of S_i along its wheel's rolling direction (v_1S is a state)."""
+        D, N = self.joint_velocity_body(chi)
+        speeds = [chi[4]] + [s[i] * ca.sqrt(N[i] ** 2 + D[i] ** 2) for i in range(1, self.n)]
+        return ca.vertcat(*speeds)
+
+    def steering_rates(self, chi, u, s):
+        """omega_i: total time derivative of beta_i(chi) along f(chi, u) (it depends on u)."""
+        return self.wheel_quantities(chi, u, s)[1]
+
+    def drive_velocities(self, chi, u, s):
+        """v_iW = v_iS + d (omega + omega_i): wheel centre speed with the caster offset (NOTES.md)."""
+        return self.wheel_quantities(chi, u, s)[3]
+
+    def output(self, chi, s):
+        """Tracked output y(chi) = (x, y, theta, beta_1..beta_n, v_1S, omega), size n + 5 (NOTES.md 4)."""
+        return ca.vertcat(chi[0], chi[1], chi[2], self.steering_angles(chi, s), chi[4], chi[5])
+
+    def output_residual(self, chi, s, y_ref):
+        """y(chi) - y_ref with every angle (theta, beta_i) wrapped to (-pi, pi]."""
+        D, N = self.joint_velocity_body(chi)
+        rows = [
+            chi[0] - y_ref[0],
+            chi[1] - y_ref[1],
+            _sx_wrap(chi[2] - y_ref[2]),
+            _sx_wrap(chi[3] - y_ref[3]),
+        ]
+        rows += [_sx_angle_difference(s[i] * N[i], s[i] * D[i], y_ref[3 + i]) for i in range(1, self.n)]
+        rows += [chi[4] - y_ref[self.n + 3], chi[5] - y_ref[self.n + 4]]
+        return ca.vertcat(*rows)
+
+    # ------------------------------------------------------------------ compiled numeric functions
+    @cached_property
+    def f(self) -> ca.Function:
+        return ca.Function("f", [self.chi, self.u], [self.dynamics(self.chi, self.u)], ["chi", "u"], ["chi_dot"])
+
+    @cached_property
+    def decoupling(self) -> ca.Function:
+        """m(chi), H(chi) of eq. (7): z_ddot = m + H u, derived as d/dt of the pose part of f."""
+        z_dot = self.dynamics(self.chi, self.u)[:3]  # independent of u
+        z_ddot = ca.jtimes(z_dot, self.chi, self.dynamics(self.chi, self.u))
+        H = ca.jacobian(z_ddot, self.u)
+        m = ca.substitute(z_ddot, self.u, ca.DM.zeros(NU))
+        return ca.Function("decoupling", [self.chi], [ca.simplify(m), ca.simplify(H)], ["chi"], ["m", "H"])
+
+    @cached_property
+    def wheel_quantities(self) -> ca.Function:
+        """Instantaneous (beta_i, omega_i, v_iS, v_iW) of every wheel for (chi, u) on branches s."""
+        chi, u, s = self.chi, self.u, self.s
+        beta = self.steering_angles(chi, s)
+        rates = ca.jtimes(beta, chi, self.dynamics(chi, u))
+        return ca.Function(
+            "wheel_quantities",
+            [chi, u, s],
+            [beta, rates, self.joint_speeds(chi, s), self.joint_speeds(chi, s) + self.d * (chi[5] + rates)],
+            ["chi", "u", "s"],
+            ["beta", "steer_rate", "joint_speed", "drive_velocity"],
+        )
+
+    def commanded_rates(self, chi, u, s, period: float):
+        """Steering rates actually commanded for one control period.
+
+        The reduced model moves (beta_1, v_1S, omega) linearly in time under constant u, so the
+        coordinated angles at the end of the period are known exactly; commanding the secant rate
+        puts every wheel exactly on its coordinated angle at the next step, so the wheels stay
+        ICR-consistent (no slip accumulates) instead of drifting by O(period^2) per step.
+        """
+        beta_now = self.steering_angles(chi, s)
+        chi_next = ca.vertcat(chi[:3], chi[3] + period * u[2], chi[4] + period * u[0], chi[5] + period * u[1])
+        beta_next = self.steering_angles(chi_next, s)
+        rates = [u[2]] + [_sx_wrap(beta_next[i] - beta_now[i]) / period for i in range(1, self.n)]
+        return ca.vertcat(*rates)
+
+    def wheel_command_function(self, period: float) -> ca.Function:
+        """(chi, u, s) -> what each wheel is commanded for one control period: beta_i, omega_i, v_iW, v_iS."""
+        chi, u, s = self.chi, self.u, self.s
+        rates = self.commanded_rates(chi, u, s, period)
+        speeds = self.joint_speeds(chi, s)
+        return ca.Function(
+            "wheel_commands",
+            [chi, u, s],
+            [self.steering_angles(chi, s), rates, speeds + self.d * (chi[5] + rates), speeds],
+            ["chi", "u", "s"],
+            ["beta", "steer_rate", "drive_velocity", "joint_speed"],
+        )
+
+    # ------------------------------------------------------------------ numeric geometry (no CasADi)
+    def lateral_matrix(self, beta: np.ndarray) -> np.ndarray:
+        """Rows of the no-lateral-slip constraints (2) in body-frame twist coordinates (v_x, v_y, omega)."""
+        beta = np.asarray(beta, dtype=float)
+        b, a = self.geometry.positions[:, 0], self.geometry.positions[:, 1]
+        return np.column_stack([-np.sin(beta), np.cos(beta), b * np.cos(beta) + a * np.sin(beta)])
+
+    def icr_twist(self, beta: np.ndarray) -> tuple[np.ndarray, float]:
+        """Unit body twist compatible with the wheel angles (the ICR as a twist) and the residual.
+
+        The residual is the smallest singular value of the lateral constraint matrix: zero when all
+        wheel axes meet in one point (or are parallel), i.e. when an ICR exists.
+        """
+        A = self.lateral_matrix(beta)
+        _, sv, vt = np.linalg.svd(A, full_matrices=True)
+        residual = float(sv[2]) if sv.size >= 3 else 0.0
+        return vt[2], residual
+
+    def joint_velocities_for_twist(self, twist: np.ndarray) -> np.ndarray:
+        """Body-frame velocity of every S_i for a body twist (v_x, v_y, omega) of the base frame."""
+        vx, vy, w = twist
+        b, a = self.geometry.positions[:, 0], self.geometry.positions[:, 1]
+        return np.column_stack([vx - w * a, vy + w * b])
+
+    def twist_from_reduced(self, beta_1: float, v: float, omega: float) -> np.ndarray:
+        """Body twist of the base frame from the reduced state (beta_1, v_1S, omega)."""
+        b1, a1 = self.geometry.positions[0]
+        return np.array([v * np.cos(beta_1) + omega * a1, v * np.sin(beta_1) - omega * b1, omega])
+
+    def curvature(self, beta: np.ndarray) -> float:
+        """kappa = omega / v_1S of the ICR defined by the wheel angles (0 when the ICR is at infinity).
+
+        Equivalent to 1/kappa = (b_1 - c_x) sin(beta_1) - (a_1 - c_y) cos(beta_1) (NOTES.md), but
+        computed from the null twist so that the ICR at infinity needs no special case.
+        """
+        twist, _ = self.icr_twist(beta)
+        s1 = self.joint_velocities_for_twist(twist)[0]
+        v1 = s1[0] * np.cos(beta[0]) + s1[1] * np.sin(beta[0])
+        if abs(v1) < 1e-12:
+            return float("inf")  # ICR on wheel 1's steering axis: it cannot roll
+        return float(twist[2] / v1)
+
+    @staticmethod
+    def icr_point(twist: np.ndarray, eps: float = 1e-9) -> np.ndarray | None:
+        """ICR in the body frame for a body twist, None when at infinity (pure translation)."""
+        vx, vy, w = twist
+        if abs(w) <= eps * max(1.0, float(np.hypot(vx, vy))):
+            return None
+        return np.array([-vy / w, vx / w])

@@ -1,0 +1,225 @@
+"""The optimal control problem of Sect. III-D, written once, symbolically.
+
+Every solver backend reads this object; none re-derives the model, the costs or the constraints.
+The NLP in multiple-shooting form, with decision vector w = (chi_0..chi_N, u_0..u_{N-1}) and
+parameters p = (chi_k, y_ref_0..y_ref_N, u_ref_0..u_ref_{N-1}, s_1..s_n):
+
+    min  ||R(w, p)||^2 + rho * sum(sigma)
+    s.t. h(w, p) = 0                                  initial state and dynamics chi_{j+1} = F(chi_j, u_j)
+         lbg - sigma <= g(w, p) <= ubg + sigma,  sigma >= 0   wheel bounds and sign constraints (8), softened
+         lbw <= w <= ubw                              a and omega_1 (plain boxes, kept hard)
+
+R stacks the weighted tracked output y(chi) - y_ref (size n+5, wrapped angle residuals) at every
+node and u - u_ref at every stage. The L1 penalty rho * sum(sigma) is exact: when the hard problem
+is feasible and rho exceeds the multipliers, the soft problem has the same solution; when it is
+not, every QP stays feasible.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from .model import NU, NX, SwmrModel
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """Wheel limits as (min, max) pairs: v_iW [m/s], a [m/s^2], omega_i [rad/s]."""
+
+    drive_velocity: tuple[float, float]
+    drive_acceleration: tuple[float, float]
+    steer_velocity: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class OcpSettings:
+    horizon: int
+    dt: float
+    control_period: float
+    w_state: tuple[float, ...]  # n + 5 weights on y(chi)
+    w_input: tuple[float, float, float]
+    slack_penalty: float
+    bound_margin: float  # the NMPC keeps this fraction inside every nonlinear wheel bound
+    sign_epsilon: float  # |p_dot_iS| >= epsilon keeps every coordinating function regular
+
+
+@dataclass
+class QpLayout:
+    """Sparsity and cone layout of the Gauss-Newton QP in z = (delta_w, sigma), fixed per OCP."""
+
+    function: ca.Function  # (w_bar, p) -> (P nonzeros, q, A nonzeros, b)
+    P_shape: tuple[int, int]
+    P_colind: np.ndarray
+    P_row: np.ndarray
+    A_shape: tuple[int, int]
+    A_colind: np.ndarray
+    A_row: np.ndarray
+    n_eq: int  # first rows of A form the zero cone, the rest the nonnegative cone
+
+
+@dataclass
+class OCP:
+    model: SwmrModel
+    settings: OcpSettings
+    bounds: Bounds
+    w: ca.SX = field(init=False)
+    p: ca.SX = field(init=False)
+
+    def __post_init__(self):
+        m, st, N = self.model, self.settings, self.settings.horizon
+        n = m.n
+        if len(st.w_state) != n + 5:
+            raise ValueError(f"w_state needs {n + 5} weights, got {len(st.w_state)}")
+        self.n, self.N = n, N
+        self.ny = n + 5
+        X = ca.SX.sym("X", NX, N + 1)
+        U = ca.SX.sym("U", NU, N)
+        x0 = ca.SX.sym("chi_k", NX)
+        Yref = ca.SX.sym("y_ref", self.ny, N + 1)
+        Uref = ca.SX.sym("u_ref", NU, N)
+        s = ca.SX.sym("s", n)
+        self.w = ca.vertcat(ca.vec(X), ca.vec(U))
+        self.p = ca.vertcat(x0, ca.vec(Yref), ca.vec(Uref), s)
+        self.nw, self.np_ = self.w.numel(), self.p.numel()
+
+        sqrt_wy = ca.DM(np.sqrt(np.asarray(st.w_state, dtype=float)))
+        sqrt_wu = ca.DM(np.sqrt(np.asarray(st.w_input, dtype=float)))
+        residual = [sqrt_wy * m.output_residual(X[:, j], s, Yref[:, j]) for j in range(N + 1)]
+        residual += [sqrt_wu * (U[:, j] - Uref[:, j]) for j in range(N)]
+        self.residual = ca.vertcat(*residual)
+
+        equality = [X[:, 0] - x0]
+        equality += [X[:, j + 1] - m.rk4(X[:, j], U[:, j], st.dt) for j in range(N)]
+        self.equality = ca.vertcat(*equality)
+
+        self._build_inequalities(X, U, s)
+        self._build_boxes()
+
+    # ------------------------------------------------------------------ constraints
+    def _build_inequalities(self, X, U, s):
+        m, st, bd, N, n = self.model, self.settings, self.bounds, self.N, self.n
+        keep = 1.0 - st.bound_margin
+        v_lo, v_hi = (keep * v for v in bd.drive_velocity)
+        w_lo, w_hi = (keep * v for v in bd.steer_velocity)
+        rows, lower, upper, kinds = [], [], [], []
+
+        def add(expr, lo, hi, kind):
+            k = expr.numel()
+            rows.append(expr)
+            lower.extend([lo] * k)
+            upper.extend([hi] * k)
+            kinds.extend([kind] * k)
+
+        for j in range(N):
+            chi, u = X[:, j], U[:, j]
+            if j == 0:
+                # The first stage is what gets commanded: bound the secant rates actually sent.
+                rates = m.commanded_rates(chi, u, s, st.control_period)
+                drive = m.joint_speeds(chi, s) + m.d * (chi[5] + rates)
+            else:
+                _, rates, _, drive = m.wheel_quantities(chi, u, s)
+            add(drive, v_lo, v_hi, "drive_velocity")
+            add(rates[1:], w_lo, w_hi, "steer_velocity")
+        eps = st.sign_epsilon
+        for j in range(1, N + 1):  # node 0 is the measured state: nothing to decide there
+            chi = X[:, j]
+            D, Nv = m.joint_velocity_body(chi)
+            add(s[0] * chi[4], eps, np.inf, "sign")  # constraint (8) for the coordinating wheel
+            add(Nv[1:] ** 2 + D[1:] ** 2, eps**2, np.inf, "sign")  # |p_dot_iS| >= eps keeps sgn(v_iS)
+        self.inequality = ca.vertcat(*rows)
+        self.lbg = np.array(lower)
+        self.ubg = np.array(upper)
+        self.inequality_kinds = np.array(kinds)
+        self.ng = self.inequality.numel()
+
+    def _build_boxes(self):
+        st, bd, N = self.settings, self.bounds, self.N
+        keep = 1.0 - st.bound_margin
+        lbw = np.full(self.nw, -np.inf)
+        ubw = np.full(self.nw, np.inf)
+        off = NX * (N + 1)
+        for j in range(N):
+            ia, iw = off + NU * j, off + NU * j + 2
+            lbw[ia], ubw[ia] = bd.drive_acceleration
+            lbw[iw], ubw[iw] = (keep * v for v in bd.steer_velocity)
+        self.lbw, self.ubw = lbw, ubw
+
+    # ------------------------------------------------------------------ packing
+    def pack_parameters(self, chi_k, y_ref, u_ref, signs) -> np.ndarray:
+        """y_ref: (N+1, n+5), u_ref: (N, 3) -> p."""
+        return np.concatenate(
+            [np.asarray(chi_k, float), np.asarray(y_ref, float).ravel(), np.asarray(u_ref, float).ravel(), signs]
+        )
+
+    def pack(self, states: np.ndarray, inputs: np.ndarray) -> np.ndarray:
+        """states (N+1, 6), inputs (N, 3) -> w (column-major vec of X then U)."""
+        return np.concatenate([np.asarray(states, float).ravel(), np.asarray(inputs, float).ravel()])
+
+    def unpack(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        k = NX * (self.N + 1)
+        return w[:k].reshape(self.N + 1, NX), w[k:].reshape(self.N, NU)
+
+    # ------------------------------------------------------------------ derived functions
+    def functions(self) -> dict[str, ca.Function]:
+        """Numeric residual, equality and inequality functions of (w, p)."""
+        return {
+            "residual": ca.Function("residual", [self.w, self.p], [self.residual]),
+            "equality": ca.Function("equality", [self.w, self.p], [self.equality]),
+            "inequality": ca.Function("inequality", [self.w, self.p], [self.inequality]),
+        }
+
+    def gauss_newton_qp(self) -> QpLayout:
+        """Gauss-Newton QP at w_bar in z = (delta_w, sigma), in Clarabel's form.
+
+        min 1/2 z'Pz + q'z  s.t.  A z + slack = b,  slack in {0}^n_eq x R_+^rest
+        """
+        w, p = self.w, self.p
+        J = ca.jacobian(self.residual, w)
+        r = self.residual
+        Jh = ca.jacobian(self.equality, w)
+        Jg = ca.jacobian(self.inequality, w)
+        g = self.inequality
+        ns = self.ng
+        Z = lambda rr, cc: ca.SX(rr, cc)  # noqa: E731  structural zero block
+
+        P = ca.blockcat([[2 * ca.mtimes(J.T, J), Z(self.nw, ns)], [Z(ns, self.nw), Z(ns, ns)]])
+        P = ca.triu(P)
+        q = ca.vertcat(2 * ca.mtimes(J.T, r), ca.DM.ones(ns) * self.settings.slack_penalty)
+
+        upper = np.flatnonzero(np.isfinite(self.ubg))
+        lower = np.flatnonzero(np.isfinite(self.lbg))
+        E = ca.SX.eye(ns)
+        blocks, rhs = [ca.horzcat(Jh, Z(Jh.shape[0], ns))], [-self.equality]
+        blocks.append(ca.horzcat(Jg[upper.tolist(), :], -E[upper.tolist(), :]))
+        rhs.append(ca.DM(self.ubg[upper]) - g[upper.tolist()])
+        blocks.append(ca.horzcat(-Jg[lower.tolist(), :], -E[lower.tolist(), :]))
+        rhs.append(g[lower.tolist()] - ca.DM(self.lbg[lower]))
+        box_hi = np.flatnonzero(np.isfinite(self.ubw))
+        box_lo = np.flatnonzero(np.isfinite(self.lbw))
+        Iw = ca.SX.eye(self.nw)
+        blocks.append(ca.horzcat(Iw[box_hi.tolist(), :], Z(box_hi.size, ns)))
+        rhs.append(ca.DM(self.ubw[box_hi]) - w[box_hi.tolist()])
+        blocks.append(ca.horzcat(-Iw[box_lo.tolist(), :], Z(box_lo.size, ns)))
+        rhs.append(w[box_lo.tolist()] - ca.DM(self.lbw[box_lo]))
+        blocks.append(ca.horzcat(Z(ns, self.nw), -E))
+        rhs.append(ca.DM.zeros(ns))
+        A = ca.vertcat(*blocks)
+        b = ca.vertcat(*rhs)
+
+        fn = ca.Function(
+            "gauss_newton_qp", [w, p], [ca.vertcat(*P.nonzeros()), q, ca.vertcat(*A.nonzeros()), b]
+        )
+        sp_P, sp_A = P.sparsity(), A.sparsity()
+        return QpLayout(
+            function=fn,
+            P_shape=(sp_P.size1(), sp_P.size2()),
+            P_colind=np.array(sp_P.colind(), dtype=np.int64),
+            P_row=np.array(sp_P.row(), dtype=np.int64),
+            A_shape=(sp_A.size1(), sp_A.size2()),
+            A_colind=np.array(sp_A.colind(), dtype=np.int64),
+            A_row=np.array(sp_A.row(), dtype=np.int64),
+            n_eq=int(Jh.shape[0]),
+        )

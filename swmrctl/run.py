@@ -1,0 +1,252 @@
+"""One tracking run: target, tracker and the run folder (summary.json, log.csv; FORMATS.md)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from hw.base import Target, WheelCommand
+
+from .model import wrap_angle
+from .tracker import State, StepInfo, Tracker
+
+VIOLATION_TOLERANCE = 1e-6
+FLIP_THRESHOLD = 0.5  # rad in one step
+
+
+class RunFailed(RuntimeError):
+    """A failure while the robot moved; it has been brought to rest."""
+
+
+@dataclass
+class StepRow:
+    t: float
+    info: StepInfo
+    cmd: WheelCommand  # what was sent, after the safety clamp
+    raw: WheelCommand  # what the controller asked for
+    step_ms: float
+    slip: float
+    icr_world: np.ndarray | None
+
+
+@dataclass
+class RunLog:
+    rows: list[StepRow] = field(default_factory=list)
+    violations: int = 0
+    events: list[tuple[float, str]] = field(default_factory=list)
+
+
+def clamp_command(cmd: WheelCommand, u: np.ndarray, limits) -> tuple[WheelCommand, bool]:
+    """Clip every wheel command to the hardware limits; report whether that changed anything."""
+    rate = np.clip(cmd.steer_rate, *limits.steer_velocity)
+    drive = np.clip(cmd.drive_velocity, *limits.drive_velocity)
+    lo_a, hi_a = limits.drive_acceleration
+    over = max(
+        float(np.max(np.abs(rate - cmd.steer_rate))),
+        float(np.max(np.abs(drive - cmd.drive_velocity))),
+        max(0.0, lo_a - float(u[0]), float(u[0]) - hi_a),
+    )
+    return WheelCommand(cmd.beta.copy(), rate, drive), over > VIOLATION_TOLERANCE
+
+
+def _icr_world(tracker: Tracker, info: StepInfo, beta: np.ndarray) -> np.ndarray | None:
+    if info.state == State.NOICR:
+        return None
+    twist, residual = tracker.model.icr_twist(beta)
+    point = tracker.model.icr_point(twist)
+    if point is None or residual > tracker.c.icr_tolerance:
+        return None
+    x, y, th = info.chi[:3]
+    c, s = math.cos(th), math.sin(th)
+    return np.array([x + c * point[0] - s * point[1], y + s * point[0] + c * point[1]])
+
+
+def run_loop(
+    tracker: Tracker,
+    target: Target,
+    max_duration: float,
+    on_step: Callable[[float, State], None] | None = None,
+    realtime: bool = False,
+) -> RunLog:
+    """Drive the target until the tracker is back at rest. Any failure brings the robot to rest."""
+    log = RunLog()
+    limits = tracker.robot.limits
+    period = tracker.period
+    beta = None
+    try:
+        while True:
+            meas = target.measure()
+            beta = meas.beta
+            t0 = time.perf_counter()
+            raw, info = tracker.step(meas)
+            cmd, violated = clamp_command(raw, info.u, limits)
+            t1 = time.perf_counter()
+            target.command(cmd)
+            log.violations += int(violated)
+            for e in info.events:
+                log.events.append((meas.t, e))
+            log.rows.append(
+                StepRow(meas.t, info, cmd, raw, (t1 - t0) * 1e3, getattr(target, "slip", float("nan")),
+                        _icr_world(tracker, info, cmd.beta))
+            )
+            if on_step is not None:
+                on_step(meas.t, info.state)
+            if tracker.finished:
+                return log
+            if meas.t > max_duration:
+                raise RunFailed(f"the robot did not come to rest within {max_duration:.0f} s")
+            if realtime:
+                time.sleep(max(0.0, period - (time.perf_counter() - t0)))
+    except BaseException as exc:
+        if beta is not None:
+            target.bring_to_rest(beta)
+        if isinstance(exc, RunFailed):
+            raise
+        if isinstance(exc, KeyboardInterrupt):
+            raise RunFailed("interrupted; the robot was brought to rest") from exc
+        raise RunFailed(f"{type(exc).__name__} during the run: {exc}; the robot was brought to rest") from exc
+
+
+def _percentile(values, q) -> float:
+    values = [v for v in values if np.isfinite(v)]
+    return float(np.percentile(values, q)) if values else float("nan")
+
+
+def summarize(log: RunLog, tracker: Tracker, meta: dict) -> dict:
+    rows = log.rows
+    states: list[str] = []
+    for r in rows:
+        if not states or states[-1] != r.info.state.value:
+            states.append(r.info.state.value)
+    moving = [r for r in rows if r.info.state == State.MOVING]
+    e_p = [float(np.hypot(*(r.info.chi[:2] - r.info.ref_pose[:2]))) for r in moving]
+    e_th = [abs(float(wrap_angle(r.info.chi[2] - r.info.ref_pose[2]))) for r in moving]
+    last = rows[-1].info.chi
+    final = tracker.ref.final_pose()
+    flips = 0
+    for prev, cur in zip(rows, rows[1:]):
+        flips += int(np.sum(np.abs(cur.cmd.beta - prev.cmd.beta) > FLIP_THRESHOLD))
+    lim = tracker.robot.limits
+    mean = lambda v: float(np.mean(v)) if v else float("nan")  # noqa: E731
+    return {
+        **meta,
+        "rate_hz": tracker.robot.control.rate_hz,
+        "steps": len(rows),
+        "duration_s": rows[-1].t - rows[0].t + tracker.period,
+        "fsm_states": states,
+        "tracking": {
+            "e_p_avg": mean(e_p), "e_p_max": max(e_p, default=float("nan")),
+            "e_theta_avg": mean(e_th), "e_theta_max": max(e_th, default=float("nan")),
+        },
+        "final": {
+            "e_p": float(np.hypot(*(last[:2] - final[:2]))),
+            "e_theta": abs(float(wrap_angle(last[2] - final[2]))),
+        },
+        "bounds": {
+            "drive_velocity_max_abs": max(float(np.max(np.abs(r.raw.drive_velocity))) for r in rows),
+            "steer_velocity_max_abs": max(float(np.max(np.abs(r.raw.steer_rate))) for r in rows),
+            "drive_acceleration_max_abs": max(abs(float(r.info.u[0])) for r in rows),
+            "violations": log.violations,
+        },
+        "singularity": {
+            "min_joint_speed": min((float(np.min(np.abs(r.info.joint_speed))) for r in moving), default=float("nan")),
+            "steering_flips": flips,
+        },
+        "timing_ms": {
+            "step_p50": _percentile([r.step_ms for r in rows], 50),
+            "step_p99": _percentile([r.step_ms for r in rows], 99),
+            "step_max": max(r.step_ms for r in rows),
+            "solver_p50": _percentile([r.info.solver_ms for r in moving], 50),
+            "solver_p99": _percentile([r.info.solver_ms for r in moving], 99),
+            "stg_p50": _percentile([r.info.stg_ms for r in moving], 50),
+            "linearization_p50": _percentile([r.info.lin_ms for r in moving], 50),
+        },
+        "solver_failures": tracker.nmpc_failures,
+        "fallback_steps": tracker.fallback_steps,
+        "slack_steps": sum(1 for r in moving if r.info.slack > VIOLATION_TOLERANCE),
+        "slip_max": max((r.slip for r in rows if np.isfinite(r.slip)), default=float("nan")),
+        "geometry": {
+            "wheels": tracker.model.geometry.positions.tolist(),
+            "caster_offset": tracker.model.d,
+            "wheel_radius": tracker.robot.wheel_radius,
+        },
+        "limits": {
+            "drive_velocity": list(lim.drive_velocity),
+            "drive_acceleration": list(lim.drive_acceleration),
+            "steer_velocity": list(lim.steer_velocity),
+        },
+        "events": [{"t": round(t, 6), "event": e} for t, e in log.events],
+    }
+
+
+def log_columns(n: int) -> list[str]:
+    cols = ["t", "state", "x", "y", "theta", "x_ref", "y_ref", "theta_ref", "v1", "omega", "a", "a_omega", "omega1"]
+    for name in ("beta", "steer_rate", "drive_velocity"):
+        cols += [f"{name}_{i + 1}" for i in range(n)]
+    return cols + ["step_ms", "solver_ms", "kappa", "icr_x", "icr_y", "slip", "slack", "stg_ms", "lin_ms", "e_p", "e_theta"]
+
+
+def _cell(v) -> str:
+    if v is None:
+        return ""
+    v = float(v)
+    return "" if not math.isfinite(v) else repr(round(v, 9))
+
+
+def write_log(path: Path, log: RunLog, n: int) -> None:
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(log_columns(n))
+        for r in log.rows:
+            i = r.info
+            icr = r.icr_world
+            e_p = float(np.hypot(*(i.chi[:2] - i.ref_pose[:2])))
+            e_th = abs(float(wrap_angle(i.chi[2] - i.ref_pose[2])))
+            w.writerow(
+                [_cell(r.t), i.state.value, *map(_cell, i.chi[:3]), *map(_cell, i.ref_pose), _cell(i.chi[4]),
+                 _cell(i.chi[5]), *map(_cell, i.u), *map(_cell, r.cmd.beta), *map(_cell, r.cmd.steer_rate),
+                 *map(_cell, r.cmd.drive_velocity), _cell(r.step_ms), _cell(i.solver_ms), _cell(i.kappa),
+                 _cell(None if icr is None else icr[0]), _cell(None if icr is None else icr[1]), _cell(r.slip),
+                 _cell(i.slack), _cell(i.stg_ms), _cell(i.lin_ms), _cell(e_p), _cell(e_th)]
+            )
+
+
+def _json_safe(obj):
+    if isinstance(obj, dict):
+        return {k: _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_json_safe(v) for v in obj]
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def write_run_folder(out: Path, log: RunLog, summary: dict, robot_file: Path, trajectory_file: Path, n: int,
+                     extra_files: dict[str, Path] | None = None) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(robot_file, out / "robot.yaml")
+    shutil.copyfile(trajectory_file, out / "trajectory.yaml")
+    for name, src in (extra_files or {}).items():
+        shutil.copyfile(src, out / name)
+    summary = {**summary, "robot_file": "robot.yaml", "trajectory_file": "trajectory.yaml"}
+    (out / "summary.json").write_text(json.dumps(_json_safe(summary), indent=2) + "\n")
+    write_log(out / "log.csv", log, n)
+
+
+def new_run_dir(root: Path, robot: str, trajectory: str, solver: str) -> Path:
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    base = root / f"{stamp}-{robot}-{trajectory}-{solver}"
+    path, k = base, 1
+    while path.exists():
+        k += 1
+        path = Path(f"{base}-{k}")
+    return path
+

@@ -1,0 +1,41 @@
+"""The rich table printed after a run: states, tracking errors, bound maxima beside limits, timing."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from rich.console import Console
+from rich.table import Table
+
+
+def _f(v, fmt="{:.4f}") -> str:
+    return "-" if v is None else fmt.format(v)
+
+
+def print_summary(summary: dict, out: Path, console: Console | None = None) -> None:
+    console = console or Console()
+    tr, fin, bd, sg, tm = (summary[k] for k in ("tracking", "final", "bounds", "singularity", "timing_ms"))
+    lim = summary["limits"]
+    t = Table(title=f"{summary['robot']} / {summary['trajectory']} / {summary['solver']} on {summary['target']}",
+              show_header=True)
+    t.add_column("quantity")
+    t.add_column("value", justify="right")
+    t.add_column("limit / note", justify="right")
+    t.add_row("FSM states", " → ".join(summary["fsm_states"]), f"{summary['steps']} steps, {summary['duration_s']:.2f} s")
+    t.add_row("e_p avg / max [m]", f"{_f(tr['e_p_avg'])} / {_f(tr['e_p_max'])}", "in Moving")
+    t.add_row("e_θ avg / max [rad]", f"{_f(tr['e_theta_avg'])} / {_f(tr['e_theta_max'])}", "in Moving")
+    t.add_row("final e_p [m] / e_θ [rad]", f"{_f(fin['e_p'])} / {_f(fin['e_theta'])}", "")
+    t.add_row("max |v_iW| [m/s]", _f(bd["drive_velocity_max_abs"]), _f(max(map(abs, lim["drive_velocity"])), "{:.3f}"))
+    t.add_row("max |ω_i| [rad/s]", _f(bd["steer_velocity_max_abs"]), _f(max(map(abs, lim["steer_velocity"])), "{:.3f}"))
+    t.add_row("max |a| [m/s²]", _f(bd["drive_acceleration_max_abs"]), _f(max(map(abs, lim["drive_acceleration"])), "{:.3f}"))
+    t.add_row("bound violations", str(bd["violations"]), "steps clamped")
+    t.add_row("min |ṗ_iS| in Moving [m/s]", _f(sg["min_joint_speed"]), "> 0: no singularity")
+    t.add_row("steering flips", str(sg["steering_flips"]), "")
+    t.add_row("slack active / fallback steps", f"{summary['slack_steps']} / {summary['fallback_steps']}",
+              f"{summary['solver_failures']} solver failures")
+    t.add_row("max slip [m/s]", _f(summary["slip_max"], "{:.2e}"), "")
+    t.add_row("step p50 / p99 / max [ms]", f"{_f(tm['step_p50'], '{:.3f}')} / {_f(tm['step_p99'], '{:.3f}')} / "
+              f"{_f(tm['step_max'], '{:.3f}')}", "")
+    t.add_row("solver p50 / p99 [ms]", f"{_f(tm['solver_p50'], '{:.3f}')} / {_f(tm['solver_p99'], '{:.3f}')}", "")
+    console.print(t)
+    console.print(f"run folder: {out}")

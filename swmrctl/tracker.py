@@ -1,0 +1,288 @@
+"""The tracker: finite state machine (Sect. III-A), open-loop start and stop (III-B), NMPC (III-C/D).
+
+NoICR     the wheels admit no ICR: regulate the steering to the start configuration, base at rest
+Ready     an ICR exists and the base is at rest; a trajectory is available -> Starting
+Starting  accelerate open loop along the fixed ICR, u = (a_init, a_init * kappa, 0), until every
+          steering joint moves at start_speed or more -> Moving (branch signs s_i fixed here)
+Moving    state trajectory generation + NMPC; near the final pose at the reference's end -> Stopping
+Stopping  decelerate open loop along the fixed ICR, u = (-K v_1S, -K omega, 0), until every joint
+          speed is below stop_speed -> Ready (the run is over)
+
+The tracker knows nothing of the target: it turns a Measurement into a WheelCommand. Its estimate
+of v_1S and omega is its own integrator of u (they are not measured by the wheels' encoders).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import Enum
+
+import numpy as np
+
+from hw.base import Measurement, WheelCommand
+
+from .controller import Controller
+from .model import wrap_angle
+from .odometry import integrate_pose
+from .trajectory import Reference
+
+
+class State(str, Enum):
+    NOICR = "NoICR"
+    READY = "Ready"
+    STARTING = "Starting"
+    MOVING = "Moving"
+    STOPPING = "Stopping"
+
+
+@dataclass
+class StepInfo:
+    state: State
+    chi: np.ndarray  # (x, y, theta, beta_1, v_1S, omega) estimate at the step
+    u: np.ndarray  # (a, a_omega, omega_1) applied over the step
+    joint_speed: np.ndarray  # v_iS of every wheel
+    ref_pose: np.ndarray  # reference pose at this step's time
+    kappa: float  # curvature of the wheel configuration (nan: no ICR)
+    stg_ms: float = float("nan")
+    lin_ms: float = float("nan")
+    solver_ms: float = float("nan")
+    slack: float = 0.0
+    solver_ok: bool = True
+    fallback: bool = False
+    events: list[str] = field(default_factory=list)
+
+
+class TrackingAborted(RuntimeError):
+    """The tracker cannot go on (it has already asked the robot to stop)."""
+
+
+class Tracker:
+    def __init__(self, controller: Controller, reference: Reference):
+        self.c = controller
+        self.robot = controller.robot
+        self.ref = reference
+        self.model = controller.model
+        self.n = controller.model.n
+        self.period = controller.period
+        ctl = self.robot.control
+        self.ctl = ctl
+        lo, hi = self.robot.limits.steer_velocity
+        keep = 1.0 - self.robot.nmpc.bound_margin
+        self.steer_lo, self.steer_hi = keep * lo, keep * hi
+        self.beta_gain = 0.5 / self.period
+        self.state: State | None = None
+        self.v = 0.0
+        self.omega = 0.0
+        self.kappa = 0.0
+        self.a_sign = 1.0
+        self.t_start: float | None = None
+        self.held_beta: np.ndarray | None = None
+        self.noicr_target: np.ndarray | None = None
+        self._landed = False  # NoICR has commanded its final step onto the target
+        self._rest_error: float | None = None  # error of the predicted rest pose at the last step
+        self.finished = False
+        self.nmpc_failures = 0
+        self.fallback_steps = 0
+
+    # ------------------------------------------------------------------ helpers
+    def reference_time(self, t: float) -> float:
+        return 0.0 if self.t_start is None else t - self.t_start
+
+    def _reference_twist_body(self, pose: np.ndarray) -> np.ndarray:
+        """Direction in which the reference leaves its start, in the robot's body frame."""
+        d = self.ref.start_direction()
+        c, s = np.cos(pose[2]), np.sin(pose[2])
+        return np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1], d[2]])
+
+    def start_configuration(self, pose: np.ndarray, beta_now: np.ndarray) -> np.ndarray:
+        """Wheel angles realising the reference's ICR at its start, each the nearest (mod pi) to now."""
+        twist = self._reference_twist_body(pose)
+        joint = self.model.joint_velocities_for_twist(twist)
+        speeds = np.hypot(joint[:, 0], joint[:, 1])
+        if speeds.min() < 1e-3 * max(speeds.max(), 1e-12):
+            # The reference's ICR sits on a steering joint, so that wheel could never start
+            # rolling: start by translating along the reference's direction instead.
+            twist = np.array([twist[0], twist[1], 0.0]) if np.hypot(twist[0], twist[1]) > 1e-9 else np.array([1.0, 0, 0])
+            joint = self.model.joint_velocities_for_twist(twist)
+        angles = np.arctan2(joint[:, 1], joint[:, 0])
+        # A wheel may roll either way: pick the branch (mod pi) that needs the least steering.
+        return beta_now + wrap_angle(2 * (angles - beta_now)) / 2
+
+    def _has_icr(self, beta: np.ndarray) -> bool:
+        _, residual = self.model.icr_twist(beta)
+        return residual <= self.c.icr_tolerance
+
+    def _open_loop_command(self, beta: np.ndarray, u: np.ndarray):
+        """Wheel commands at a fixed ICR: steering held, each wheel rolling with its joint's speed."""
+        twist = self.model.twist_from_reduced(beta[0], self.v, self.omega)
+        joint = self.model.joint_velocities_for_twist(twist)
+        speed = joint[:, 0] * np.cos(beta) + joint[:, 1] * np.sin(beta)
+        drive = speed + self.model.d * self.omega
+        return WheelCommand(beta.copy(), np.zeros(self.n), drive), speed
+
+    def _integrate(self, u: np.ndarray) -> None:
+        self.v += self.period * u[0]
+        self.omega += self.period * u[1]
+
+    def _chi(self, meas: Measurement) -> np.ndarray:
+        return np.array([meas.pose[0], meas.pose[1], meas.pose[2], meas.beta[0], self.v, self.omega])
+
+    # ------------------------------------------------------------------ the step
+    def step(self, meas: Measurement) -> tuple[WheelCommand, StepInfo]:
+        if self.state is None:
+            self.state = State.READY if self._has_icr(meas.beta) else State.NOICR
+        handler = {
+            State.NOICR: self._noicr,
+            State.READY: self._ready,
+            State.STARTING: self._starting,
+            State.MOVING: self._moving,
+            State.STOPPING: self._stopping,
+        }[self.state]
+        return handler(meas)
+
+    def _info(self, state, meas, u, speed, kappa, **kw) -> StepInfo:
+        tau = self.reference_time(meas.t)
+        z, _, _ = self.ref.sample(np.array([tau]))
+        return StepInfo(state, self._chi(meas), np.asarray(u, float), np.asarray(speed, float), z[0], kappa, **kw)
+
+    def _noicr(self, meas: Measurement):
+        if self.noicr_target is None:
+            self.noicr_target = self.start_configuration(meas.pose, meas.beta)
+        error = self.noicr_target - meas.beta
+        if self._landed and self._has_icr(meas.beta):
+            self.state = State.READY
+            return self._ready(meas, events=["ICR reached"])
+        if np.max(np.abs(error)) <= self.ctl.noicr_tolerance:
+            rates = error / self.period  # the last step lands exactly on the target configuration
+            self._landed = True
+        else:
+            rates = self.ctl.noicr_gain * error
+        rates = np.clip(rates, self.steer_lo, self.steer_hi)
+        # Base at rest: each wheel centre circles its joint, v_iW = d * omega_i (Sect. II-B).
+        cmd = WheelCommand(meas.beta.copy(), rates, self.model.d * rates)
+        return cmd, self._info(State.NOICR, meas, np.zeros(3), np.zeros(self.n), float("nan"))
+
+    def _ready(self, meas: Measurement, events=None):
+        events = list(events or [])
+        info = self._info(State.READY, meas, np.zeros(3), np.zeros(self.n), self.model.curvature(meas.beta), events=events)
+        cmd = WheelCommand.rest(meas.beta)
+        if self.finished:
+            return cmd, info
+        twist, residual = self.model.icr_twist(meas.beta)
+        joint = self.model.joint_velocities_for_twist(twist)
+        speeds = np.hypot(joint[:, 0], joint[:, 1])
+        if residual > self.c.icr_tolerance or speeds.min() < 1e-3 * speeds.max():
+            # No ICR, or one on a steering joint (that wheel could not start): regulate first.
+            self.state = State.NOICR
+            self.noicr_target, self._landed = None, False
+            info.events.append("start configuration needed")
+            return cmd, info
+        # Start the way the reference moves (rotation weighed by the robot's size).
+        ref = self._reference_twist_body(meas.pose)
+        weights = np.array([1.0, 1.0, self.c.size**2])
+        self.a_sign = 1.0 if float(np.sum(weights * twist * ref)) >= 0 else -1.0
+        v1 = joint[0, 0] * np.cos(meas.beta[0]) + joint[0, 1] * np.sin(meas.beta[0])
+        self.kappa = float(twist[2] / v1)
+        self.a_sign *= np.sign(v1)  # a_init accelerates v_1S, whose sign is wheel 1's rolling sense
+        self.held_beta = meas.beta.copy()
+        self.t_start = meas.t + self.period  # the reference starts with the first Starting step
+        self.state = State.STARTING
+        return cmd, info
+
+    def _starting(self, meas: Measurement):
+        beta = self.held_beta
+        cmd, speed = self._open_loop_command(beta, np.zeros(3))
+        twist = self.model.twist_from_reduced(beta[0], self.v, self.omega)
+        joint = self.model.joint_velocities_for_twist(twist)
+        if np.min(np.hypot(joint[:, 0], joint[:, 1])) >= self.ctl.start_speed:
+            signs = np.sign(speed)
+            signs[0] = np.sign(self.v)
+            self.c.nmpc.activate(signs)
+            self.state = State.MOVING
+            return self._moving(meas, events=["NMPC activated"])
+        a = self.a_sign * self.ctl.a_init
+        u = np.array([a, a * self.kappa, 0.0])
+        info = self._info(State.STARTING, meas, u, speed, self.kappa)
+        self._integrate(u)
+        return cmd, info
+
+    def _should_stop(self, meas: Measurement, tau: float) -> bool:
+        if tau >= self.ref.duration + self.ctl.overrun:
+            return True
+        if tau < self.ref.duration - self.ctl.stop_lead:
+            return False
+        # Where the open-loop stop would bring the base: the twist decays as exp(-K t) at a fixed
+        # ICR, so the base travels one twist/K along its current arc.
+        twist = self.model.twist_from_reduced(meas.beta[0], self.v, self.omega)
+        rest = integrate_pose(meas.pose, twist, 1.0 / self.ctl.k_stop)
+        final = self.ref.final_pose()
+        error = float(np.hypot(*(rest[:2] - final[:2])))
+        previous, self._rest_error = self._rest_error, error
+        if error <= self.ctl.stop_distance and abs(wrap_angle(rest[2] - final[2])) <= self.ctl.stop_angle:
+            # Close enough: stop where the predicted rest pose is nearest to the final pose.
+            return previous is not None and error >= previous
+        # The sign constraints keep the base moving, so near the end it may not get closer than
+        # stop_distance: stop where the predicted rest pose is closest (its error starts growing).
+        return tau >= self.ref.duration and previous is not None and error > previous
+
+    def _moving(self, meas: Measurement, events=None):
+        events = list(events or [])
+        tau = self.reference_time(meas.t)
+        if self._should_stop(meas, tau):
+            return self._begin_stopping(meas, events + ["final pose reached"])
+        chi = self._chi(meas)
+        N, dt = self.c.ocp.N, self.c.ocp.settings.dt
+        z, zd, zdd = self.ref.sample(tau + dt * np.arange(N + 1))
+        result = self.c.nmpc.solve(chi, z.T, zd.T, zdd.T)
+        fallback = not result.ok
+        if fallback:
+            self.nmpc_failures += 1
+            events.append(f"solver failed ({result.status})")
+        if result.u0 is None:
+            return self._begin_stopping(meas, events + ["no plan left"])
+        if fallback:
+            self.fallback_steps += 1
+        u = result.u0
+        beta, rates, drive, speed = self.c.wheel_commands(chi, u, self.c.nmpc.signs)
+        # Coordinated wheels found off their coordinated angle (lag, clamping, noise) are steered
+        # back at half the error per period; the drive follows (v_iW carries d * omega_i).
+        correction = self.beta_gain * wrap_angle(beta - meas.beta)
+        correction[0] = 0.0
+        rates += correction
+        drive += self.model.d * correction
+        beta = meas.beta + wrap_angle(beta - meas.beta)  # stay on each wheel's continuous branch
+        cmd = WheelCommand(beta, rates, drive)
+        kappa = u_kappa(self.v, self.omega)
+        info = self._info(
+            State.MOVING, meas, u, speed, kappa,
+            stg_ms=result.stg_ms, lin_ms=result.prepare_ms, solver_ms=result.solve_ms,
+            slack=result.slack_max, solver_ok=result.ok, fallback=fallback, events=events,
+        )
+        self._integrate(u)
+        self.c.nmpc.advance()
+        return cmd, info
+
+    def _begin_stopping(self, meas: Measurement, events):
+        self.state = State.STOPPING
+        self.held_beta = meas.beta.copy()
+        self.kappa = u_kappa(self.v, self.omega)
+        return self._stopping(meas, events)
+
+    def _stopping(self, meas: Measurement, events=None):
+        beta = self.held_beta
+        cmd, speed = self._open_loop_command(beta, np.zeros(3))
+        if np.max(np.abs(speed)) < self.ctl.stop_speed:
+            self.v = self.omega = 0.0
+            self.finished = True
+            self.state = State.READY
+            return self._ready(meas, events=list(events or []) + ["at rest"])
+        u = np.array([-self.ctl.k_stop * self.v, -self.ctl.k_stop * self.omega, 0.0])
+        info = self._info(State.STOPPING, meas, u, speed, self.kappa, events=list(events or []))
+        self._integrate(u)
+        return cmd, info
+
+
+def u_kappa(v: float, omega: float) -> float:
+    """Curvature omega / v_1S of the current motion (0 for a straight line)."""
+    return 0.0 if abs(omega) < 1e-12 else (omega / v if abs(v) > 1e-12 else float("inf"))
+

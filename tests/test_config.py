@@ -1,0 +1,391 @@
+"""Robot and trajectory files: every shipped one loads; every malformed one is rejected with a message that
+names the file, the key and the line."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from swmrctl.config import (
+    ConfigError,
+    ControlConfig,
+    LinePath,
+    RobotConfig,
+    SamplesPath,
+    load_robot,
+    load_trajectory,
+    robot_from_dict,
+    shipped_robots,
+    shipped_trajectories,
+    trajectory_from_dict,
+)
+
+# Line numbers below refer to these texts.
+ROBOT = """\
+name: testbot
+wheels:
+  - {x: 0.24, y: -0.19}
+  - {x: 0.24, y: 0.19}
+  - {x: -0.24, y: 0.19}
+  - {x: -0.24, y: -0.19}
+caster_offset: 0.045
+wheel_radius: 0.09
+limits:
+  drive_velocity: 0.9
+  drive_acceleration: 0.5
+  steer_velocity: 2.0
+control:
+  rate_hz: 75
+  kp: [4.0, 4.0, 2.0]
+nmpc:
+  horizon: 5
+  dt: 0.1
+  w_state: 1.0
+  w_input: 1.0
+"""
+
+TRAJECTORY = """\
+name: test-circle
+path:
+  type: circle
+  center: [0.0, 1.0]
+  radius: 1.0
+  start_angle_deg: -90
+  turns: 1.0
+orientation:
+  mode: tangent
+  offset: 0.0
+timing:
+  duration: 25.0
+  profile: smooth
+  ramp: 3.0
+"""
+
+SAMPLES_TRAJECTORY = """\
+name: test-samples
+path:
+  type: samples
+  file: recorded.csv
+"""
+
+GOOD_CSV = "t,x,y,theta\n0,0,0,0\n1,1,0,0.1\n2,2,0.5,0.2\n3,3,1,0.3\n"
+
+
+def write(tmp_path: Path, name: str, text: str) -> Path:
+    path = tmp_path / name
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def edit(text: str, old: str, new: str) -> str:
+    assert old in text, f"test text lacks {old!r}"
+    return text.replace(old, new)
+
+
+# ------------------------------------------------------------------------------------ shipped files
+
+
+@pytest.mark.parametrize("name", shipped_robots())
+def test_shipped_robot_loads(name):
+    robot = load_robot(name)
+    assert robot.n >= 2
+    assert len(robot.nmpc.w_state) == robot.n + 5
+    assert robot.positions.shape == (robot.n, 2)
+
+
+@pytest.mark.parametrize("name", shipped_trajectories())
+def test_shipped_trajectory_loads(name):
+    trajectory = load_trajectory(name)
+    assert trajectory.name == name
+    assert trajectory.orientation is not None and trajectory.timing is not None
+
+
+def test_shipped_lists_are_complete():
+    assert {"mpo700", "tri3", "duo2"} <= set(shipped_robots())
+    assert {"quick-slalom", "slalom", "circle-tangent", "circle-inward", "lemniscate", "line"} <= set(
+        shipped_trajectories()
+    )
+
+
+def test_mpo700_is_table_one():
+    robot = load_robot("mpo700.yaml")
+    assert robot.positions.tolist() == [[0.24, -0.19], [0.24, 0.19], [-0.24, 0.19], [-0.24, -0.19]]
+    assert robot.caster_offset == 0.045 and robot.wheel_radius == 0.09
+    assert robot.limits.drive_velocity == (-0.9, 0.9)
+    assert robot.limits.drive_acceleration == (-0.5, 0.5)
+    assert robot.limits.steer_velocity == (-2.0, 2.0)
+    control = robot.control
+    assert (control.rate_hz, control.a_init, control.k_stop) == (75.0, 0.1, 1.0)
+    assert control.kp == (4.0, 4.0, 2.0) and control.kd == (2.0, 2.0, 1.0)
+    nmpc = robot.nmpc
+    assert (nmpc.horizon, nmpc.dt) == (5, 0.1)
+    assert nmpc.w_state == (1.0,) * 9 and nmpc.w_input == (1.0,) * 3
+    assert robot.source.endswith("mpo700.yaml")
+
+
+def test_tri3_wheels_on_circle():
+    robot = load_robot("tri3")
+    angles = [math.degrees(math.atan2(y, x)) % 360 for x, y in robot.positions]
+    assert angles == pytest.approx([0, 120, 240], abs=1e-6)
+    assert [math.hypot(x, y) for x, y in robot.positions] == pytest.approx([0.3] * 3, abs=1e-9)
+
+
+# ----------------------------------------------------------------------------- defaults and parsing
+
+
+def test_robot_defaults_and_limit_pairs():
+    robot = robot_from_dict(
+        {
+            "name": "r",
+            "wheels": [{"x": 0.3, "y": 0}, {"x": -0.3, "y": 0}],
+            "caster_offset": 0,
+            "wheel_radius": 0.1,
+            "limits": {"drive_velocity": [-0.5, 1.0], "drive_acceleration": 1, "steer_velocity": 3},
+            "nmpc": {"w_state": [1, 2, 3, 4, 5, 6, 7], "w_input": 2},
+        }
+    )
+    assert isinstance(robot, RobotConfig)
+    assert robot.limits.drive_velocity == (-0.5, 1.0)
+    assert robot.limits.drive_acceleration == (-1.0, 1.0)
+    assert robot.nmpc.w_state == (1, 2, 3, 4, 5, 6, 7)
+    assert robot.nmpc.w_input == (2.0, 2.0, 2.0)
+    assert robot.control == ControlConfig() and robot.control.rate_hz == 75.0
+    assert robot.nmpc.slack_penalty == 1000.0 and robot.nmpc.bound_margin == 0.02
+    assert robot.hardware is None and robot.source == "<dict>"
+
+
+def test_hardware_section_is_kept_raw(tmp_path):
+    robot = load_robot(write(tmp_path, "hw.yaml", ROBOT + "hardware:\n  joints: [a, b]\n  rate: 100\n"))
+    assert robot.hardware == {"joints": ["a", "b"], "rate": 100}
+
+
+def test_ramp_default_and_degrees():
+    trajectory = trajectory_from_dict(
+        {"name": "c", "path": {"type": "circle", "radius": 1, "start_angle_deg": 90}, "timing": {"duration": 8}}
+    )
+    assert trajectory.timing.ramp == 2.0  # min(3, 8/4)
+    assert trajectory.timing.profile == "smooth"
+    assert trajectory.orientation.mode == "tangent"
+    assert trajectory.path.start_angle_deg == 90 and trajectory.path.start_angle == pytest.approx(math.pi / 2)
+    long = trajectory_from_dict({"name": "c", "path": {"type": "circle", "radius": 1}, "timing": {"duration": 40}})
+    assert long.timing.ramp == 3.0
+
+
+def test_line_from_key():
+    trajectory = trajectory_from_dict(
+        {"name": "l", "path": {"type": "line", "from": [0, 0], "to": [1, 2]}, "timing": {"duration": 5}}
+    )
+    assert isinstance(trajectory.path, LinePath) and trajectory.path.from_ == (0.0, 0.0)
+
+
+def test_samples_relative_to_trajectory_file(tmp_path):
+    folder = tmp_path / "sub"
+    folder.mkdir()
+    write(folder, "recorded.csv", GOOD_CSV)
+    trajectory = load_trajectory(write(folder, "rec.yaml", SAMPLES_TRAJECTORY))
+    assert isinstance(trajectory.path, SamplesPath)
+    assert trajectory.path.table.shape == (4, 4)
+    assert trajectory.orientation is None and trajectory.timing is None
+
+
+# ------------------------------------------------------------------------------------- bad robots
+
+BAD_ROBOTS = {
+    # name: (replace this, with this, key in the message, line in the message)
+    "malformed-yaml": ("  - {x: 0.24, y: 0.19}\n", "  - {x: 0.24, y: 0.19\n", None, 5),
+    "unknown-top-key": ("caster_offset: 0.045\n", "caster_offset: 0.045\ncolour: red\n", "colour", 8),
+    "unknown-nested-key": ("  rate_hz: 75\n", "  rate_hz: 75\n  k_stp: 1.0\n", "control.k_stp", 15),
+    "unknown-wheel-key": ("{x: 0.24, y: 0.19}", "{x: 0.24, y: 0.19, z: 0}", "wheels[1].z", 4),
+    "missing-key": ("  steer_velocity: 2.0\n", "", "limits.steer_velocity", 9),
+    "missing-wheel-coordinate": ("{x: -0.24, y: 0.19}", "{x: -0.24}", "wheels[2].y", 5),
+    "wrong-type": ("wheel_radius: 0.09", "wheel_radius: big", "wheel_radius", 8),
+    "bool-as-number": ("  dt: 0.1", "  dt: true", "nmpc.dt", 18),
+    "nan": ("caster_offset: 0.045", "caster_offset: .nan", "caster_offset", 7),
+    "inf": ("{x: -0.24, y: 0.19}", "{x: -0.24, y: .inf}", "wheels[2].y", 5),
+    "one-wheel": (
+        "  - {x: 0.24, y: 0.19}\n  - {x: -0.24, y: 0.19}\n  - {x: -0.24, y: -0.19}\n",
+        "",
+        "wheels",
+        2,
+    ),
+    "duplicate-wheels": ("{x: -0.24, y: 0.19}", "{x: 0.24, y: -0.19}", "wheels[2]", 5),
+    "inverted-limit-pair": ("drive_velocity: 0.9", "drive_velocity: [0.9, -0.9]", "limits.drive_velocity", 10),
+    "limit-pair-excludes-zero": ("steer_velocity: 2.0", "steer_velocity: [0.5, 2.0]", "limits.steer_velocity", 12),
+    "negative-scalar-limit": ("steer_velocity: 2.0", "steer_velocity: -2.0", "limits.steer_velocity", 12),
+    "w-state-wrong-length": ("w_state: 1.0", "w_state: [1, 1, 1]", "nmpc.w_state", 19),
+    "w-input-wrong-length": ("w_input: 1.0", "w_input: [1, 1]", "nmpc.w_input", 20),
+    "negative-weight": ("w_input: 1.0", "w_input: [1, -1, 1]", "nmpc.w_input", 20),
+    "fractional-horizon": ("horizon: 5", "horizon: 5.5", "nmpc.horizon", 17),
+    "zero-horizon": ("horizon: 5", "horizon: 0", "nmpc.horizon", 17),
+    "non-positive-gain": ("kp: [4.0, 4.0, 2.0]", "kp: [4.0, 0.0, 2.0]", "control.kp", 15),
+    "short-gain-list": ("kp: [4.0, 4.0, 2.0]", "kp: [4.0, 4.0]", "control.kp", 15),
+    "zero-rate": ("rate_hz: 75", "rate_hz: 0", "control.rate_hz", 14),
+    "negative-caster-offset": ("caster_offset: 0.045", "caster_offset: -0.01", "caster_offset", 7),
+    "zero-wheel-radius": ("wheel_radius: 0.09", "wheel_radius: 0", "wheel_radius", 8),
+    "duplicate-key": ("wheel_radius: 0.09\n", "wheel_radius: 0.09\nwheel_radius: 0.1\n", "wheel_radius", 9),
+    "section-not-mapping": (
+        "limits:\n  drive_velocity: 0.9\n  drive_acceleration: 0.5\n  steer_velocity: 2.0\n",
+        "limits: 0.9\n",
+        "limits",
+        9,
+    ),
+    "wheels-not-list": (
+        ROBOT[ROBOT.index("wheels:") : ROBOT.index("caster_offset")],
+        "wheels: 4\n",
+        "wheels",
+        2,
+    ),
+    "a-init-beyond-acceleration": ("  rate_hz: 75\n", "  rate_hz: 75\n  a_init: 0.8\n", "control.a_init", 15),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_ROBOTS))
+def test_bad_robot_is_rejected(tmp_path, case):
+    old, new, key, line = BAD_ROBOTS[case]
+    path = write(tmp_path, f"{case}.yaml", edit(ROBOT, old, new))
+    with pytest.raises(ConfigError) as caught:
+        load_robot(path)
+    err = caught.value
+    message = str(err)
+    assert message.startswith(f"robot file {path}")
+    assert err.key == key and err.line == line
+    if key is not None:
+        assert f"key `{key}`" in message
+    assert f"(line {line})" in message
+    assert "\n" not in message
+
+
+def test_bad_robot_messages_say_what_is_wrong(tmp_path):
+    def message(old, new):
+        with pytest.raises(ConfigError) as caught:
+            load_robot(write(tmp_path, "r.yaml", edit(ROBOT, old, new)))
+        return caught.value.message
+
+    assert "did you mean `k_stop`" in message("  rate_hz: 75\n", "  rate_hz: 75\n  k_stp: 1.0\n")
+    assert "got -2.0" in message("steer_velocity: 2.0", "steer_velocity: -2.0")
+    assert "n + 5 = 9" in message("w_state: 1.0", "w_state: [1, 1, 1]")
+    assert "same point" in message("{x: -0.24, y: 0.19}", "{x: 0.24, y: -0.19}")
+    assert "required" in message("  steer_velocity: 2.0\n", "")
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [("", "is empty"), ("- 1\n- 2\n", "top level must be a mapping"), ("a: [1, 2\n", "malformed YAML")],
+)
+def test_file_level_errors(tmp_path, text, expected):
+    path = write(tmp_path, "top.yaml", text)
+    with pytest.raises(ConfigError, match=expected) as caught:
+        load_robot(path)
+    assert str(path) in str(caught.value)
+
+
+def test_missing_file_and_unknown_name(tmp_path):
+    with pytest.raises(ConfigError, match="no such file") as caught:
+        load_robot(tmp_path / "absent.yaml")
+    assert "absent.yaml" in str(caught.value)
+    with pytest.raises(ConfigError, match="mpo700"):  # lists what is shipped
+        load_robot("no-such-robot")
+
+
+def test_dict_errors_name_the_source():
+    with pytest.raises(ConfigError) as caught:
+        robot_from_dict({"name": "r"}, source="from-test")
+    assert caught.value.file == "from-test" and caught.value.key == "wheels"
+
+
+# -------------------------------------------------------------------------------- bad trajectories
+
+BAD_TRAJECTORIES = {
+    "unknown-path-type": ("type: circle", "type: spiral", "path.type", 3),
+    "unknown-path-key": ("  radius: 1.0\n", "  radious: 1.0\n", "path.radious", 5),
+    "zero-radius": ("radius: 1.0", "radius: 0", "path.radius", 5),
+    "zero-turns": ("turns: 1.0", "turns: 0", "path.turns", 7),
+    "center-not-pair": ("center: [0.0, 1.0]", "center: [0.0, 1.0, 2.0]", "path.center", 4),
+    "unknown-mode": ("mode: tangent", "mode: sideways", "orientation.mode", 9),
+    "rate-without-rate": ("mode: tangent", "mode: rate", "orientation.rate", 8),
+    "rate-with-other-mode": ("  offset: 0.0\n", "  offset: 0.0\n  rate: 0.1\n", "orientation.rate", 11),
+    "ramp-over-half-duration": ("ramp: 3.0", "ramp: 13.0", "timing.ramp", 14),
+    "zero-ramp-smooth": ("ramp: 3.0", "ramp: 0", "timing.ramp", 14),
+    "negative-duration": ("duration: 25.0", "duration: -1", "timing.duration", 12),
+    "nan-duration": ("duration: 25.0", "duration: .nan", "timing.duration", 12),
+    "unknown-profile": ("profile: smooth", "profile: jerky", "timing.profile", 13),
+    "bad-start-pose": ("name: test-circle\n", "name: test-circle\nstart_pose: [0, 0]\n", "start_pose", 2),
+    "missing-timing": (
+        "timing:\n  duration: 25.0\n  profile: smooth\n  ramp: 3.0\n",
+        "",
+        "timing",
+        None,
+    ),
+    "missing-path-type": ("  type: circle\n", "", "path.type", 2),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_TRAJECTORIES))
+def test_bad_trajectory_is_rejected(tmp_path, case):
+    old, new, key, line = BAD_TRAJECTORIES[case]
+    path = write(tmp_path, f"{case}.yaml", edit(TRAJECTORY, old, new))
+    with pytest.raises(ConfigError) as caught:
+        load_trajectory(path)
+    err = caught.value
+    assert str(err).startswith(f"trajectory file {path}, key `{key}`")
+    assert err.key == key and err.line == line
+    if line is not None:
+        assert f"(line {line})" in str(err)
+
+
+@pytest.mark.parametrize(
+    ("path", "key"),
+    [
+        ({"type": "line", "from": [1, 1], "to": [1, 1]}, "path.to"),
+        ({"type": "waypoints", "points": [[0, 0], [1, 0], [1, 0], [2, 1]]}, "path.points[2]"),
+        ({"type": "waypoints", "points": [[0, 0]]}, "path.points"),
+        ({"type": "slalom", "length": 2, "amplitude": -0.1, "periods": 1}, "path.amplitude"),
+        ({"type": "slalom", "length": 2, "amplitude": 0.1, "periods": 0}, "path.periods"),
+        ({"type": "lemniscate", "size": 0}, "path.size"),
+        ({"type": "lemniscate", "size": 1, "loops": -1}, "path.loops"),
+    ],
+)
+def test_bad_path_geometry(path, key):
+    with pytest.raises(ConfigError) as caught:
+        trajectory_from_dict({"name": "p", "path": path, "timing": {"duration": 10}})
+    assert caught.value.key == key
+
+
+def test_orientation_center_only_for_inward_and_outward():
+    data = {"name": "c", "path": {"type": "circle", "radius": 1}, "timing": {"duration": 10}}
+    with pytest.raises(ConfigError) as caught:
+        trajectory_from_dict({**data, "orientation": {"mode": "fixed", "center": [0, 0]}})
+    assert caught.value.key == "orientation.center"
+    inward = trajectory_from_dict({**data, "orientation": {"mode": "inward", "center": [0, 0.2]}})
+    assert inward.orientation.center == (0.0, 0.2)
+
+
+@pytest.mark.parametrize(
+    ("csv", "line", "expected"),
+    [
+        ("t,x,y,theta\n0,0,0,0\n1,1,0,0\n1,2,0,0\n3,3,0,0\n", 4, "increase strictly"),
+        ("t,x,y,theta\n0,0,0,0\n2,1,0,0\n1,2,0,0\n3,3,0,0\n", 4, "increase strictly"),
+        ("time,x,y,theta\n0,0,0,0\n1,1,0,0\n2,2,0,0\n3,3,0,0\n", 1, "header"),
+        ("t,x,y,theta\n0,0,0,0\n1,1,0,0\n2,nan,0,0\n3,3,0,0\n", 4, "finite"),
+        ("t,x,y,theta\n0,0,0,0\n1,1,0\n2,2,0,0\n3,3,0,0\n", 3, "4 values"),
+        ("t,x,y,theta\n0,0,0,0\n1,one,0,0\n2,2,0,0\n3,3,0,0\n", 3, "numbers"),
+        ("t,x,y,theta\n0,0,0,0\n1,1,0,0\n2,2,0,0\n", None, "at least 4"),
+        ("t,x,y,theta\n0,1,1,0\n1,1,1,0\n2,1,1,0\n3,1,1,0\n", None, "same pose"),
+    ],
+)
+def test_bad_samples_csv_names_file_and_line(tmp_path, csv, line, expected):
+    write(tmp_path, "recorded.csv", csv)
+    with pytest.raises(ConfigError, match=expected) as caught:
+        load_trajectory(write(tmp_path, "rec.yaml", SAMPLES_TRAJECTORY))
+    err = caught.value
+    assert err.file == str(tmp_path / "recorded.csv") and err.line == line
+    assert "rec.yaml" in err.message  # says which trajectory file asked for it
+
+
+def test_missing_samples_csv_names_the_key(tmp_path):
+    with pytest.raises(ConfigError, match="no such file") as caught:
+        load_trajectory(write(tmp_path, "rec.yaml", SAMPLES_TRAJECTORY))
+    assert caught.value.key == "path.file" and caught.value.line == 4
+    assert caught.value.file == str(tmp_path / "rec.yaml")

@@ -1,0 +1,1 @@
+"""Reference trajectory files shipped with swmrctl."""
