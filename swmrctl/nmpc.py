@@ -16,7 +16,7 @@ import numpy as np
 
 from solvers.base import Backend
 
-from .compiled import BufferedFunction
+from .compiled import BufferedFunction, fast
 from .model import NX
 from .ocp import OCP
 
@@ -38,6 +38,8 @@ class Nmpc:
         self.backend = backend
         self.stg = state_trajectory
         self.period = control_period
+        self.excess = fast(ocp.commanded_excess())
+        self.max_refinements = 3
         self.signs = np.ones(ocp.n)
         self._plan: tuple[np.ndarray, np.ndarray] | None = None  # (states, inputs) of the last solution
         self._plan_age = 0.0  # s since the plan was computed
@@ -78,6 +80,17 @@ class Nmpc:
             guess_x[0] = chi_k
         stg_ms = (time.perf_counter() - t0) * 1e3
         sol = self.backend.solve(np.concatenate([guess_x.ravel(), guess_u.ravel()]), p)
+        # One Gauss-Newton step is exact for the first period's bounds only near its linearisation
+        # point; after a large step (at activation, after a disturbance) the commands it gives may
+        # exceed a limit. Then iterate again from the new point, a few times at most.
+        for _ in range(self.max_refinements):
+            if not sol.ok or self.excess(sol.w, p)[0][0] <= 0.0:
+                break
+            again = self.backend.solve(sol.w, p)
+            again.prepare_ms += sol.prepare_ms
+            again.solve_ms += sol.solve_ms
+            again.iterations += sol.iterations
+            sol = again
         slack_max = float(sol.slack.max()) if sol.slack.size else 0.0
         if sol.ok:
             self._plan = ocp.unpack(sol.w)

@@ -87,7 +87,8 @@ class OCP:
 
         sqrt_wy = ca.DM(np.sqrt(np.asarray(st.w_state, dtype=float)))
         sqrt_wu = ca.DM(np.sqrt(np.asarray(st.w_input, dtype=float)))
-        residual = [sqrt_wy * m.output_residual(X[:, j], s, Yref[:, j]) for j in range(N + 1)]
+        residual = [sqrt_wy * self._angle_fade(Yref[:, j]) * m.output_residual(X[:, j], s, Yref[:, j])
+                    for j in range(N + 1)]
         residual += [sqrt_wu * (U[:, j] - Uref[:, j]) for j in range(N)]
         self.residual = ca.vertcat(*residual)
 
@@ -95,11 +96,43 @@ class OCP:
         equality += [X[:, j + 1] - m.rk4(X[:, j], U[:, j], st.dt) for j in range(N)]
         self.equality = ca.vertcat(*equality)
 
-        self._build_inequalities(X, U, s)
+        self._build_inequalities(X, U, s, Yref)
         self._build_boxes()
 
+    def _reference_joint_speeds(self, y_ref):
+        """|p_dot_iS| of every wheel in the reference (from its v_1S, omega and beta_1)."""
+        n = self.n
+        D, Nv = self.model.joint_velocity_body(ca.vertcat(0, 0, 0, y_ref[3], y_ref[n + 3], y_ref[n + 4]))
+        return ca.sqrt(D**2 + Nv**2 + 1e-12)
+
+    def _sign_margin(self, y_ref):
+        """Lower bound on each |p_dot_iS| at a node: epsilon * s / (s + epsilon), s the reference's speed.
+
+        It is ~epsilon wherever the reference moves faster than epsilon, and stays below the
+        reference's own joint speed where the reference slows down to rest at its end, so that the
+        NMPC can follow it down (instead of spinning the base to keep every joint above epsilon)
+        until Stopping takes over; it is positive as long as the reference moves.
+        """
+        eps = self.settings.sign_epsilon
+        speed = self._reference_joint_speeds(y_ref)
+        return eps * speed / (speed + eps)
+
+    def _angle_fade(self, y_ref):
+        """Per-row factor on the output residual: 1, except for the steering angles.
+
+        A steering angle reference comes from a coordinating function, which is undefined where its
+        joint is at rest; near the end of a reference (or wherever it slows down) those references
+        swing wildly. Each beta_i residual is therefore weighed by q / (q + s0^2), q the squared
+        speed of S_i in the reference, s0 = 2 * sign_epsilon: it is ~1 while the joint moves and
+        fades out as the reference comes to rest.
+        """
+        q = self._reference_joint_speeds(y_ref) ** 2
+        s0 = 2.0 * self.settings.sign_epsilon
+        fade = ca.sqrt(q / (q + s0**2))
+        return ca.vertcat(1, 1, 1, fade, 1, 1)
+
     # ------------------------------------------------------------------ constraints
-    def _build_inequalities(self, X, U, s):
+    def _build_inequalities(self, X, U, s, Yref):
         m, st, bd, N, n = self.model, self.settings, self.bounds, self.N, self.n
         keep = 1.0 - st.bound_margin
         v_lo, v_hi = (keep * v for v in bd.drive_velocity)
@@ -123,13 +156,17 @@ class OCP:
                 _, rates, _, drive = m.wheel_quantities(chi, u, s)
             add(drive, v_lo, v_hi, "drive_velocity")
             add(rates[1:], w_lo, w_hi, "steer_velocity")
-        eps = st.sign_epsilon
         for j in range(1, N + 1):  # node 0 is the measured state: nothing to decide there
             chi = X[:, j]
             D, Nv = m.joint_velocity_body(chi)
-            add(s[0] * chi[4], eps, np.inf, "sign")  # constraint (8) for the coordinating wheel
-            add(Nv[1:] ** 2 + D[1:] ** 2, eps**2, np.inf, "sign")  # |p_dot_iS| >= eps keeps sgn(v_iS)
+            eps = self._sign_margin(Yref[:, j])
+            add(s[0] * chi[4] - eps[0], 0.0, np.inf, "sign")  # constraint (8) for the coordinating wheel
+            add(Nv[1:] ** 2 + D[1:] ** 2 - eps[1:] ** 2, 0.0, np.inf, "sign")  # |p_dot_iS| > 0 keeps sgn(v_iS)
         self.inequality = ca.vertcat(*rows)
+        # The first rows bound what is commanded in this control period; keep their hard limits.
+        self.commanded_rows = slice(0, 2 * n - 1)
+        self.commanded_lo = np.array(lower[: 2 * n - 1]) / keep
+        self.commanded_hi = np.array(upper[: 2 * n - 1]) / keep
         self.lbg = np.array(lower)
         self.ubg = np.array(upper)
         self.inequality_kinds = np.array(kinds)
@@ -170,6 +207,12 @@ class OCP:
             "equality": ca.Function("equality", [self.w, self.p], [self.equality]),
             "inequality": ca.Function("inequality", [self.w, self.p], [self.inequality]),
         }
+
+    def commanded_excess(self) -> ca.Function:
+        """(w, p) -> how far the first period's wheel commands exceed the hard limits (<= 0: within)."""
+        g0 = self.inequality[self.commanded_rows]
+        excess = ca.fmax(g0 - ca.DM(self.commanded_hi), ca.DM(self.commanded_lo) - g0)
+        return ca.Function("commanded_excess", [self.w, self.p], [ca.mmax(excess)])
 
     def gauss_newton_qp(self) -> QpLayout:
         """Gauss-Newton QP at w_bar in z = (delta_w, sigma), in Clarabel's form.

@@ -6,12 +6,12 @@ path:
   type: slalom
   start: [0.0, 0.0]
   heading_deg: 0             # the slalom's axis points along x
-  length: 6.0                # m along the axis
-  amplitude: 0.6             # m, lateral offset amplitude · sin(2π · periods · s)
-  periods: 1.5
+  length: 4.0                # m along the axis
+  amplitude: 0.4             # m, lateral offset amplitude · sin(2π · periods · s)
+  periods: 1
 orientation:
   mode: tangent              # the robot's front follows the path's direction
 timing:
   duration: 9.0              # s
   profile: smooth            # starts and ends at rest
-  ramp: 1.5                  # s
+  ramp: 3.5                  # s: a long, gentle stop, within the robot's deceleration bound

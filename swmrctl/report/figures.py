@@ -31,7 +31,8 @@ STATE_COLOURS = {
     "Stopping": "#f7d6b3",
 }
 ICR_INFINITY_COLOUR = "#3f73d8"
-ICR_INFINITY_ALPHA = 0.25
+ICR_INFINITY_ALPHA = 0.3
+ICR_MIN_WIDTH = 0.005  # fraction of the time axis
 SINGLE_RUN_COLOUR = "0.15"
 REFERENCE_COLOUR = "0.5"
 BOUND_STYLE = {"linestyle": "--", "linewidth": 1.0, "color": "0.3"}
@@ -91,9 +92,13 @@ def shade_timeline(ax: Axes, run: Run) -> None:
         ax.axvspan(*_span(run.t, start, stop), facecolor=STATE_COLOURS[name], edgecolor="none", zorder=0,
                    gid=f"state:{name}")
     at_infinity = icr_at_infinity(run)
+    # A slalom's ICR crosses infinity within a step or two: widen such crossings so they stay visible.
+    min_width = ICR_MIN_WIDTH * (run.t[-1] - run.t[0])
     for start, stop in _segments(at_infinity):
         if at_infinity[start]:
-            ax.axvspan(*_span(run.t, start, stop), facecolor=ICR_INFINITY_COLOUR, alpha=ICR_INFINITY_ALPHA,
+            low, high = _span(run.t, start, stop)
+            pad = max(0.0, min_width - (high - low)) / 2
+            ax.axvspan(low - pad, high + pad, facecolor=ICR_INFINITY_COLOUR, alpha=ICR_INFINITY_ALPHA,
                        edgecolor="none", zorder=0.5, gid="icr-infinity")
     ax.set_xlim(run.t[0], run.t[-1])
 
@@ -107,8 +112,12 @@ def _timeline_legend_handles(run: Run) -> list:
 
 
 def _draw_bounds(ax: Axes, bounds: tuple[float, float]) -> None:
+    """Dashed bounds, after the data: autoscaling can leave a bound on the axes' edge, where it is not seen."""
     for value in bounds:
         ax.axhline(value, gid="bound", **BOUND_STYLE)
+    low, high = ax.get_ylim()
+    pad = 0.05 * (high - low)
+    ax.set_ylim(min(low, bounds[0] - pad), max(high, bounds[1] + pad))
 
 
 def _bound_handle() -> Line2D:
