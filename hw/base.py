@@ -13,6 +13,7 @@ class Measurement:
     t: float  # s since the target started
     pose: np.ndarray  # (x, y, theta) of the base
     beta: np.ndarray  # measured steering angles, continuous (unwrapped)
+    twist: np.ndarray | None = None  # body twist (v_x, v_y, omega) from wheel odometry, when measured
 
 
 @dataclass

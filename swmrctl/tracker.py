@@ -70,6 +70,7 @@ class Tracker:
         keep = 1.0 - self.robot.nmpc.bound_margin
         self.steer_lo, self.steer_hi = keep * lo, keep * hi
         self.beta_gain = 0.5 / self.period
+        self.odometry_gain = 0.1  # per control period: time constant ~10 periods
         self.state: State | None = None
         self.v = 0.0
         self.omega = 0.0
@@ -127,10 +128,26 @@ class Tracker:
     def _chi(self, meas: Measurement) -> np.ndarray:
         return np.array([meas.pose[0], meas.pose[1], meas.pose[2], meas.beta[0], self.v, self.omega])
 
+    def _correct_by_odometry(self, meas: Measurement) -> None:
+        """Pull the integrated v_1S and omega toward what wheel odometry measured (when it did).
+
+        The integrator is exact for an ideal robot; on a real one (lag, slip, clamping) it drifts,
+        and odometry, though noisy, does not: a first-order blend keeps the best of both.
+        """
+        if meas.twist is None or self.state not in (State.MOVING, State.STARTING, State.STOPPING):
+            return
+        b1, a1 = self.model.geometry.positions[0]
+        vx, vy, w = meas.twist
+        beta1 = meas.beta[0]
+        v1 = (vx - w * a1) * np.cos(beta1) + (vy + w * b1) * np.sin(beta1)
+        self.v += self.odometry_gain * (v1 - self.v)
+        self.omega += self.odometry_gain * (w - self.omega)
+
     # ------------------------------------------------------------------ the step
     def step(self, meas: Measurement) -> tuple[WheelCommand, StepInfo]:
         if self.state is None:
             self.state = State.READY if self._has_icr(meas.beta) else State.NOICR
+        self._correct_by_odometry(meas)
         handler = {
             State.NOICR: self._noicr,
             State.READY: self._ready,
