@@ -157,10 +157,10 @@ class Tracker:
         }[self.state]
         return handler(meas)
 
-    def _info(self, state, meas, u, speed, kappa, **kw) -> StepInfo:
-        tau = self.reference_time(meas.t)
-        z, _, _ = self.ref.sample(np.array([tau]))
-        return StepInfo(state, self._chi(meas), np.asarray(u, float), np.asarray(speed, float), z[0], kappa, **kw)
+    def _info(self, state, meas, u, speed, kappa, ref_pose=None, **kw) -> StepInfo:
+        if ref_pose is None:
+            ref_pose = self.ref.sample(self.reference_time(meas.t))[0]
+        return StepInfo(state, self._chi(meas), np.asarray(u, float), np.asarray(speed, float), ref_pose, kappa, **kw)
 
     def _noicr(self, meas: Measurement):
         if self.noicr_target is None:
@@ -271,7 +271,7 @@ class Tracker:
         cmd = WheelCommand(beta, rates, drive)
         kappa = u_kappa(self.v, self.omega)
         info = self._info(
-            State.MOVING, meas, u, speed, kappa,
+            State.MOVING, meas, u, speed, kappa, ref_pose=z[0],
             stg_ms=result.stg_ms, lin_ms=result.prepare_ms, solver_ms=result.solve_ms,
             slack=result.slack_max, solver_ok=result.ok, fallback=fallback, events=events,
         )

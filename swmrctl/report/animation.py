@@ -10,8 +10,8 @@ from matplotlib.animation import FuncAnimation, PillowWriter
 from rich.progress import Progress
 
 from .figures import (
-    REFERENCE_COLOUR, SINGLE_RUN_COLOUR, STATE_COLOURS, figure_title, new_figure, plane_limits, snapshot,
-    wheel_colour,
+    REFERENCE_COLOUR, REFERENCE_ZORDER, SINGLE_RUN_COLOUR, STATE_COLOURS, figure_title, new_figure, plane_limits,
+    snapshot, wheel_colour,
 )
 from .run import Run
 
@@ -41,7 +41,7 @@ def write_animation(run: Run, path: Path, progress: Progress) -> Path:
     figure.suptitle(figure_title("Tracking", [run]), fontsize="small")
 
     ax.plot(run.columns["x_ref"], run.columns["y_ref"], color=REFERENCE_COLOUR, linestyle="--", linewidth=1.2,
-            label="reference")
+            label="reference", zorder=REFERENCE_ZORDER)
     (trail,) = ax.plot([], [], color=SINGLE_RUN_COLOUR, linewidth=1.5, label="actual")
     (reference_point,) = ax.plot([], [], marker="o", color=REFERENCE_COLOUR, markersize=5, label="reference now")
     (outline,) = ax.fill([], [], facecolor=SINGLE_RUN_COLOUR, alpha=0.1, edgecolor=SINGLE_RUN_COLOUR)

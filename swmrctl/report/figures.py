@@ -35,6 +35,7 @@ ICR_INFINITY_ALPHA = 0.3
 ICR_MIN_WIDTH = 0.005  # fraction of the time axis
 SINGLE_RUN_COLOUR = "0.15"
 REFERENCE_COLOUR = "0.5"
+REFERENCE_ZORDER = 2.5
 BOUND_STYLE = {"linestyle": "--", "linewidth": 1.0, "color": "0.3"}
 
 TIME_LABEL = "time [s]"
@@ -307,13 +308,16 @@ def path_figure(runs: list[Run]) -> Figure:
     figure = new_figure(figsize=_plane_figsize(xlim, ylim))
     ax = figure.add_subplot()
     overlay = len(runs) > 1
-    references = {}
-    for run in runs:
-        references.setdefault(run.trajectory, run)
-    for trajectory, run in references.items():
-        label = f"reference ({trajectory})" if len(references) > 1 else "reference"
-        ax.plot(run.columns["x_ref"], run.columns["y_ref"], color=REFERENCE_COLOUR, linestyle="--", linewidth=1.5,
-                label=label, gid="reference")
+    references = {}  # trajectory name -> index of the first run that tracks it
+    for k, run in enumerate(runs):
+        references.setdefault(run.trajectory, k)
+    for trajectory, k in references.items():
+        several = len(references) > 1
+        # Above the actual path (zorder), so a reference tracked to the millimetre still shows, as dashes on it.
+        ax.plot(runs[k].columns["x_ref"], runs[k].columns["y_ref"], linestyle="--", linewidth=1.5,
+                color=run_colour(k) if several else REFERENCE_COLOUR,
+                label=f"reference ({trajectory})" if several else "reference", gid="reference",
+                zorder=REFERENCE_ZORDER)
     for k, run in enumerate(runs):
         colour = run_colour(k) if overlay else SINGLE_RUN_COLOUR
         ax.plot(run.columns["x"], run.columns["y"], color=colour, linewidth=1.5,
@@ -351,15 +355,16 @@ def step_time_figure(runs: list[Run]) -> Figure:
     axes = figure.subplots(1, 2)
     overlay = len(runs) > 1
     for ax, (column, label) in zip(axes, _TIMINGS):
-        for k, run in enumerate(runs):
-            times = run.columns[column]
-            times = times[np.isfinite(times)]
+        samples = [run.columns[column][np.isfinite(run.columns[column])] for run in runs]
+        if any(len(times) for times in samples):
+            bins = np.histogram_bin_edges(np.concatenate(samples), bins=50)  # shared, so runs compare bin by bin
+        for k, (run, times) in enumerate(zip(runs, samples)):
             if not len(times):
                 continue
             colour = run_colour(k) if overlay else SINGLE_RUN_COLOUR
             p50, p99 = np.percentile(times, [50, 99])
             prefix = f"{run.name}: " if overlay else ""
-            ax.hist(times, bins=50, color=colour, histtype="step" if overlay else "stepfilled",
+            ax.hist(times, bins=bins, color=colour, histtype="step" if overlay else "stepfilled",
                     alpha=1.0 if overlay else 0.45, linewidth=1.2)
             ax.axvline(p50, color=colour, linewidth=1.5, label=f"{prefix}p50 = {p50:.2f} ms", gid="p50")
             ax.axvline(p99, color=colour, linewidth=1.5, linestyle="--", label=f"{prefix}p99 = {p99:.2f} ms",

@@ -1,0 +1,139 @@
+"""The command line: defaults, the run folder contract, bad input (exit 2), help texts."""
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+import yaml
+from typer.testing import CliRunner
+
+from swmrctl.cli import app
+
+ROOT = Path(__file__).resolve().parents[1]
+runner = CliRunner()
+
+ROBOT = yaml.safe_load((ROOT / "hw" / "robots" / "duo2.yaml").read_text())
+TRAJECTORY = yaml.safe_load((ROOT / "trajectories" / "line.yaml").read_text())
+
+
+def invoke(*args):
+    return runner.invoke(app, list(args), catch_exceptions=False)
+
+
+def write(tmp_path, name, text):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def mutated(base: dict, edit) -> str:
+    data = yaml.safe_load(yaml.safe_dump(base))
+    edit(data)
+    return yaml.safe_dump(data, sort_keys=False)
+
+
+def set_in(path, value):
+    def edit(data):
+        node = data
+        for key in path[:-1]:
+            node = node[key]
+        node[path[-1]] = value
+    return edit
+
+
+BAD_ROBOTS = {
+    "malformed-yaml": ("name: duo2\nwheels: [{x: 0.25, y: 0}\n", "line 2"),
+    "unknown-key": (mutated(ROBOT, set_in(["limits", "drive_speed"], 1.0)), "limits.drive_speed"),
+    "missing-key": (mutated(ROBOT, lambda d: d.pop("caster_offset")), "caster_offset"),
+    "wrong-type": (mutated(ROBOT, set_in(["wheel_radius"], "big")), "wheel_radius"),
+    "nan": (mutated(ROBOT, set_in(["limits", "drive_velocity"], float("nan"))), "limits.drive_velocity"),
+    "one-wheel": (mutated(ROBOT, lambda d: d.update(wheels=d["wheels"][:1])), "wheels"),
+    "same-point": (mutated(ROBOT, lambda d: d.update(wheels=[d["wheels"][0], d["wheels"][0]])), "wheels"),
+    "inverted-limit": (mutated(ROBOT, set_in(["limits", "steer_velocity"], [2.0, -2.0])), "limits.steer_velocity"),
+    "w-state-length": (mutated(ROBOT, set_in(["nmpc", "w_state"], [1.0, 2.0])), "nmpc.w_state"),
+    "negative-rate": (mutated(ROBOT, set_in(["control", "rate_hz"], -75)), "control.rate_hz"),
+}
+
+BAD_TRAJECTORIES = {
+    "unknown-path": (mutated(TRAJECTORY, set_in(["path", "type"], "spiral")), "path.type"),
+    "unknown-key": (mutated(TRAJECTORY, set_in(["timing", "speed"], 2.0)), "timing.speed"),
+    "ramp-too-long": (mutated(TRAJECTORY, set_in(["timing", "ramp"], 9.0)), "timing.ramp"),
+    "inf-duration": (mutated(TRAJECTORY, set_in(["timing", "duration"], float("inf"))), "timing.duration"),
+    "steering-count": (mutated(TRAJECTORY, lambda d: d.update(start_steering=[0.0, 0.1, 0.2])), "start_steering"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_ROBOTS))
+def test_bad_robot_file_exits_2_naming_file_and_key(tmp_path, case):
+    text, key = BAD_ROBOTS[case]
+    path = write(tmp_path, f"{case}.yaml", text)
+    result = invoke("track", "--robot", str(path), "--trajectory", "line", "-q", "--out", str(tmp_path / "run"))
+    assert result.exit_code == 2, result.output
+    assert path.name in result.output and key.split(".")[-1] in result.output, result.output
+    assert "Traceback" not in result.output
+    assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("case", list(BAD_TRAJECTORIES))
+def test_bad_trajectory_file_exits_2_naming_file_and_key(tmp_path, case):
+    text, key = BAD_TRAJECTORIES[case]
+    path = write(tmp_path, f"{case}.yaml", text)
+    result = invoke("track", "--robot", "duo2", "--trajectory", str(path), "-q")
+    assert result.exit_code == 2, result.output
+    assert path.name in result.output and key.split(".")[-1] in result.output, result.output
+    assert "Traceback" not in result.output
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--solver", "no-such-solver"], "no-such-solver"),
+    (["--target", "moon"], "moon"),
+    (["--robot", "no-such-robot"], "no-such-robot"),
+    (["--noise-position", "-1"], "--noise-position"),
+])
+def test_unknown_names_exit_2(args, needle):
+    result = invoke("track", *args, "-q")
+    assert result.exit_code == 2
+    assert needle in result.output and "Traceback" not in result.output
+
+
+def test_track_writes_the_run_folder_contract(tmp_path):
+    out = tmp_path / "run"
+    result = invoke("track", "--robot", "duo2", "--trajectory", "line", "--out", str(out))
+    assert result.exit_code == 0, result.output
+    assert "duo2 / line / clarabel-rti" in result.output  # the summary table
+    summary = json.loads((out / "summary.json").read_text())
+    for key in ["robot", "trajectory", "solver", "target", "rate_hz", "steps", "duration_s", "fsm_states",
+                "tracking", "final", "bounds", "singularity", "timing_ms", "solver_failures"]:
+        assert key in summary
+    assert summary["robot"] == "duo2" and summary["trajectory"] == "line" and summary["target"] == "sim"
+    assert set(summary["timing_ms"]) >= {"step_p50", "step_p99", "step_max", "solver_p50", "solver_p99"}
+    assert summary["fsm_states"] == ["Ready", "Starting", "Moving", "Stopping", "Ready"]
+    with open(out / "log.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == summary["steps"]
+    for col in ["t", "state", "x", "y", "theta", "x_ref", "y_ref", "theta_ref", "v1", "omega", "a", "a_omega",
+                "omega1", "beta_1", "beta_2", "steer_rate_1", "steer_rate_2", "drive_velocity_1",
+                "drive_velocity_2", "step_ms", "solver_ms"]:
+        assert col in rows[0]
+    assert {r["state"] for r in rows} == {"Ready", "Starting", "Moving", "Stopping"}
+    assert yaml.safe_load((out / "robot.yaml").read_text())["name"] == "duo2"
+    assert yaml.safe_load((out / "trajectory.yaml").read_text())["name"] == "line"
+    moving = [r for r in rows if r["state"] == "Moving"]
+    assert all(r["solver_ms"] != "" for r in moving)
+
+
+def test_help_documents_every_option():
+    result = invoke("track", "--help")
+    assert result.exit_code == 0
+    for option in ["--robot", "--trajectory", "--solver", "--target", "--out", "--report", "--steer-lag",
+                   "--drive-lag", "--latency", "--noise-position", "--noise-heading", "--noise-steering", "--seed"]:
+        assert option in result.output
+    for command in ["track", "solvers", "report", "bench"]:
+        assert command in invoke("--help").output
+
+
+def test_solvers_lists_the_default_backend():
+    result = invoke("solvers")
+    assert result.exit_code == 0
+    assert "clarabel-rti" in result.output and "RTI" in result.output
