@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 
@@ -21,6 +22,8 @@ def print_summary(summary: dict, out: Path, console: Console | None = None) -> N
     t.add_column("quantity")
     t.add_column("value", justify="right")
     t.add_column("limit / note", justify="right")
+    add_row = t.add_row
+    t.add_row = lambda *cells: add_row(*(escape(c) for c in cells))  # units in [brackets] are not markup
     t.add_row("FSM states", " → ".join(summary["fsm_states"]), f"{summary['steps']} steps, {summary['duration_s']:.2f} s")
     t.add_row("e_p avg / max [m]", f"{_f(tr['e_p_avg'])} / {_f(tr['e_p_max'])}", "in Moving")
     t.add_row("e_θ avg / max [rad]", f"{_f(tr['e_theta_avg'])} / {_f(tr['e_theta_max'])}", "in Moving")
