@@ -137,3 +137,16 @@ def test_solvers_lists_the_default_backend():
     result = invoke("solvers")
     assert result.exit_code == 0
     assert "clarabel-rti" in result.output and "RTI" in result.output
+
+
+def test_report_of_a_missing_run_folder_exits_2(tmp_path):
+    result = invoke("report", str(tmp_path / "nowhere"))
+    assert result.exit_code == 2
+    assert "nowhere" in result.output and "Traceback" not in result.output
+
+
+def test_report_after_track(tmp_path):
+    out = tmp_path / "run"
+    assert invoke("track", "--robot", "duo2", "--trajectory", "line", "--out", str(out), "-q", "--report").exit_code == 0
+    assert (out / "report" / "wheel_velocities.png").is_file()
+    assert (out / "report" / "table2.md").is_file()
