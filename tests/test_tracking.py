@@ -148,3 +148,66 @@ def test_clamp_counts_only_real_excess():
     assert not violated
     sent, violated = clamp_command(WheelCommand(np.zeros(2), np.array([2.5, 0]), np.zeros(2)), np.zeros(3), lim)
     assert violated and sent.steer_rate[0] == 2.0
+
+
+def write_yaml(path: Path, data: dict) -> str:
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return str(path)
+
+
+@pytest.fixture(scope="module")
+def path_variants(tmp_path_factory):
+    """One trajectory for every path type and orientation mode of FORMATS.md not shipped as such."""
+    d = tmp_path_factory.mktemp("paths")
+    t = np.linspace(0.0, 16.0, 161)
+    tau = t / 16.0
+    s = tau**3 * (10 - 15 * tau + 6 * tau**2)  # at rest, without acceleration, at both ends
+    x, y = 2.0 * s, 0.4 * np.sin(np.pi * s)
+    theta = 0.3 * s
+    rows = "\n".join(f"{a:.6f},{b:.6f},{c:.6f},{e:.6f}" for a, b, c, e in zip(t, x, y, theta))
+    (d / "arc.csv").write_text("t,x,y,theta\n" + rows + "\n")
+    timing = {"duration": 20.0, "profile": "smooth", "ramp": 4.0}
+    return {
+        "waypoints-rate": write_yaml(d / "wp.yaml", {
+            "name": "wp", "path": {"type": "waypoints", "points": [[0, 0], [1, 0.4], [2, 0], [3, -0.4]]},
+            "orientation": {"mode": "rate", "rate": 0.05}, "timing": timing}),
+        "samples-own-heading": write_yaml(d / "samples.yaml", {
+            "name": "samples", "path": {"type": "samples", "file": "arc.csv"}}),
+        "circle-outward": write_yaml(d / "out.yaml", {
+            "name": "circle-out", "path": {"type": "circle", "center": [0, 1], "radius": 1.0,
+                                           "start_angle_deg": -90, "turns": -0.5},
+            "orientation": {"mode": "outward"}, "timing": timing}),
+        "line-constant": write_yaml(d / "line.yaml", {
+            "name": "line-const", "path": {"type": "line", "from": [0, 0], "to": [1.5, 0.5]},
+            "orientation": {"mode": "tangent"}, "timing": {"duration": 8.0, "profile": "constant"}}),
+        "lemniscate": "lemniscate",
+        "line-fixed": "line",
+    }
+
+
+@pytest.mark.parametrize("variant", ["waypoints-rate", "samples-own-heading", "circle-outward",
+                                     "line-constant", "lemniscate", "line-fixed"])
+def test_every_path_type_and_orientation_mode_is_tracked(path_variants, variant):
+    _, log, summary = run("mpo700", path_variants[variant])
+    assert summary["fsm_states"] == FULL_RUN
+    assert summary["bounds"]["violations"] == 0
+    assert summary["singularity"]["steering_flips"] == 0
+    assert summary["final"]["e_p"] < 0.02
+    assert summary["slip_max"] < 1e-6
+    if variant != "line-constant":  # a reference that starts at full speed is first caught up with
+        assert summary["tracking"]["e_p_avg"] < 0.005
+
+
+@pytest.mark.parametrize("options", [
+    dict(steer_lag=0.05, drive_lag=0.05), dict(latency=1),
+    dict(noise_position=0.001, noise_heading=0.002, noise_steering=0.002, seed=1),
+])
+def test_non_ideal_simulator_still_tracks(options):
+    scenario = build_scenario("mpo700", "circle-tangent", "clarabel-rti")
+    opts = TrackOptions("mpo700", "circle-tangent", "clarabel-rti", "sim", None, False, **options)
+    _, summary = execute(scenario, make_target("sim", scenario, opts), "clarabel-rti", "sim")
+    assert summary["fsm_states"][-4:] == FULL_RUN[1:]
+    assert summary["bounds"]["violations"] == 0
+    assert summary["singularity"]["steering_flips"] == 0
+    assert summary["tracking"]["e_p_avg"] < 0.005
+    assert summary["final"]["e_p"] < 0.02
