@@ -31,8 +31,17 @@ class WheelCommand:
         return cls(np.array(beta, float), np.zeros(n), np.zeros(n))
 
 
+class TargetUnavailable(RuntimeError):
+    """The target cannot be used (a missing package, a robot that does not answer); nothing was commanded."""
+
+    def __init__(self, message: str, bad_input: bool = False):
+        super().__init__(message)
+        self.bad_input = bad_input  # the user's input is at fault (exit status 2), not the robot (1)
+
+
 class Target(ABC):
     name: str = ""
+    realtime: bool = False  # whether the control loop must keep pace with the wall clock
 
     @abstractmethod
     def measure(self) -> Measurement: ...

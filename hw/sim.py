@@ -7,7 +7,9 @@ fits the wheels (least squares, as odometry does). Wheel commands that no rigid 
 show up as slip, which it reports. It never integrates the controller's reduced model.
 
 Options (all off by default, random ones seeded): first-order steering and drive lag, a command
-latency of whole control periods, and Gaussian measurement noise on pose and steering angles.
+latency of whole control periods, and Gaussian measurement noise. With any noise on, it measures as the
+real robot does: noisy joint states (steering angles, driving velocities) through the wheel odometry
+estimator (`swmrctl.estimation`), with any pose noise added on top; without noise it reports the true state.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from swmrctl.estimation import WheelOdometry
 from swmrctl.odometry import WheelGeometry, integrate_pose
 
 from .base import Measurement, Target, WheelCommand
@@ -30,12 +33,17 @@ class SimOptions:
     noise_position: float = 0.0  # m, standard deviation of measured x and y
     noise_heading: float = 0.0  # rad, of measured theta
     noise_steering: float = 0.0  # rad, of each measured beta_i
+    noise_drive: float = 0.0  # m/s, of each measured driving velocity v_iW
     seed: int = 0
     substeps: int = 0  # integration substeps per period; 0: 1 when ideal, 10 with lag
 
     @property
     def ideal(self) -> bool:
         return self.steer_lag == 0 and self.drive_lag == 0
+
+    @property
+    def noisy(self) -> bool:
+        return any((self.noise_position, self.noise_heading, self.noise_steering, self.noise_drive))
 
 
 class Simulator(Target):
@@ -57,18 +65,22 @@ class Simulator(Target):
         self._pending = deque([WheelCommand.rest(self.beta)] * options.latency_steps)
         self._rng = np.random.default_rng(options.seed)
         self.substeps = options.substeps or (1 if options.ideal else 10)
+        self.odometry = WheelOdometry(geometry, self.pose) if options.noisy else None
 
     def measure(self) -> Measurement:
+        if self.odometry is None:
+            return Measurement(self.t, self.pose.copy(), self.beta.copy())
         o, rng = self.options, self._rng
-        pose = self.pose.copy()
-        beta = self.beta.copy()
+        n = self.geometry.n
+        steer_angle = self.beta + (rng.normal(0.0, o.noise_steering, n) if o.noise_steering else 0.0)
+        drive = self.drive_velocity + (rng.normal(0.0, o.noise_drive, n) if o.noise_drive else 0.0)
+        self.odometry.update(self.t, steer_angle, self.steer_rate, drive)
+        meas = self.odometry.measurement(self.t)
         if o.noise_position:
-            pose[:2] += rng.normal(0.0, o.noise_position, 2)
+            meas.pose[:2] += rng.normal(0.0, o.noise_position, 2)
         if o.noise_heading:
-            pose[2] += rng.normal(0.0, o.noise_heading)
-        if o.noise_steering:
-            beta += rng.normal(0.0, o.noise_steering, beta.size)
-        return Measurement(self.t, pose, beta)
+            meas.pose[2] += rng.normal(0.0, o.noise_heading)
+        return meas
 
     def _clamp(self, cmd: WheelCommand) -> tuple[np.ndarray, np.ndarray]:
         lo_w, hi_w = self.limits.steer_velocity

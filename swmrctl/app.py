@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -25,6 +26,10 @@ class TrackOptions:
     noise_steering: float = 0.0
     seed: int = 0
     quiet: bool = False
+    noise_drive: float = 0.0
+    namespace: str | None = None  # mpo700: ROS namespace (default: the robot file's)
+    domain_id: int | None = None  # mpo700: DDS domain (default: ROS_DOMAIN_ID, else 0)
+    dry_run: bool = False  # mpo700: read the robot, print the first command, send nothing
 
 
 TARGETS = ("sim", "mpo700")
@@ -77,12 +82,27 @@ def make_target(name: str, scenario: Scenario, options: TrackOptions):
         sim_options = SimOptions(
             steer_lag=options.steer_lag, drive_lag=options.drive_lag, latency_steps=options.latency,
             noise_position=options.noise_position, noise_heading=options.noise_heading,
-            noise_steering=options.noise_steering, seed=options.seed,
+            noise_steering=options.noise_steering, noise_drive=options.noise_drive, seed=options.seed,
         )
         return Simulator(
             WheelGeometry(robot.positions, robot.caster_offset), robot.limits, 1.0 / robot.control.rate_hz,
             scenario.start_pose, scenario.start_beta, sim_options,
         )
+    if name == "mpo700":
+        import importlib.util
+
+        from hw.base import TargetUnavailable
+
+        if importlib.util.find_spec("cyclonedds") is None:
+            raise TargetUnavailable(
+                "target 'mpo700' needs the package cyclonedds; install it with: pip install 'swmrctl[mpo700]'",
+                bad_input=True,
+            )
+        from hw.mpo700 import Mpo700
+
+        # Odometry starts at the reference's start: the robot is to stand there.
+        return Mpo700(robot, scenario.reference.start_pose(), options.namespace, options.domain_id or 0,
+                      options.dry_run)
     raise LookupError(name)
 
 
@@ -92,7 +112,7 @@ def execute(scenario: Scenario, target, solver: str, target_name: str, progress=
 
     tr = scenario.tracker
     max_duration = scenario.reference.duration + tr.ctl.overrun + 60.0
-    log = run_loop(tr, target, max_duration, on_step=progress)
+    log = run_loop(tr, target, max_duration, on_step=progress, realtime=target.realtime)
     meta = {"robot": scenario.robot.name, "trajectory": scenario.trajectory.name, "solver": solver, "target": target_name}
     return log, summarize(log, tr, meta)
 
@@ -104,21 +124,37 @@ def track_command(opts: TrackOptions, fail: Callable[[str, int], None]) -> None:
 
     if opts.target not in TARGETS:
         fail(f"unknown target '{opts.target}'; choose one of: {', '.join(TARGETS)}", 2)
-    if opts.target == "mpo700":
-        fail("target 'mpo700' needs the MPO-700 ROS 2 driver, which this version of swmrctl does not include yet; "
-             "use --target sim", 2)
     for name, value in [("--steer-lag", opts.steer_lag), ("--drive-lag", opts.drive_lag),
                         ("--noise-position", opts.noise_position), ("--noise-heading", opts.noise_heading),
-                        ("--noise-steering", opts.noise_steering), ("--latency", opts.latency)]:
+                        ("--noise-steering", opts.noise_steering), ("--noise-drive", opts.noise_drive),
+                        ("--latency", opts.latency)]:
         if not np.isfinite(value) or value < 0:
             fail(f"{name} must be a finite number >= 0, got {value}", 2)
+    _check_robot_options(opts, fail)
     try:
         scenario = build_scenario(opts.robot, opts.trajectory, opts.solver)
     except ConfigError as exc:
         fail(str(exc), 2)
     except solvers.BackendUnavailable as exc:
         fail(str(exc), 2)
-    target = make_target(opts.target, scenario, opts)
+    from hw.base import TargetUnavailable
+
+    if opts.target != "sim" and (scenario.trajectory.start_pose is not None
+                                 or scenario.trajectory.start_steering is not None):
+        _warn("start_pose and start_steering of the trajectory file are ignored on a real robot: "
+              "the run starts where the robot stands, with its wheels as they are")
+    try:
+        target = make_target(opts.target, scenario, opts)
+    except TargetUnavailable as exc:
+        fail(str(exc), 2 if exc.bad_input else 1)
+    if opts.dry_run:
+        try:
+            _dry_run(scenario, target)
+        except Exception as exc:  # as a run would end, but nothing was sent
+            fail(f"{type(exc).__name__} during the dry run: {exc}; nothing was sent", 1)
+        finally:
+            target.close()
+        return
     from .run import RunFailed, new_run_dir, write_run_folder
 
     out = opts.out or new_run_dir(Path("runs"), scenario.robot.name, scenario.trajectory.name, opts.solver)
@@ -147,6 +183,44 @@ def track_command(opts: TrackOptions, fail: Callable[[str, int], None]) -> None:
         folder = make_report([out], out=out / "report", progress=not opts.quiet)
         if not opts.quiet:
             print(f"report written to {folder}")
+
+
+def _check_robot_options(opts: TrackOptions, fail: Callable[[str, int], None]) -> None:
+    """Options of a real robot: only with one, and valid; resolves the domain id."""
+    from .config import ros_name_problem
+
+    if opts.target == "sim":
+        for flag, given in [("--namespace", opts.namespace is not None), ("--domain-id", opts.domain_id is not None),
+                            ("--dry-run", opts.dry_run)]:
+            if given:
+                fail(f"{flag} applies to a real robot (--target mpo700), not to the simulator", 2)
+        return
+    if opts.namespace is not None and ros_name_problem(opts.namespace, namespace=True):
+        fail(f"--namespace {ros_name_problem(opts.namespace, namespace=True)}", 2)
+    if opts.domain_id is None:
+        env = os.environ.get("ROS_DOMAIN_ID", "").strip()
+        if env and not env.isdigit():
+            fail(f"ROS_DOMAIN_ID must be a whole number, got '{env}'", 2)
+        opts.domain_id = int(env) if env else 0
+    if not 0 <= opts.domain_id <= 232:  # the largest domain whose RTPS ports fit in 16 bits
+        fail(f"--domain-id must be in 0..232, got {opts.domain_id}", 2)
+
+
+def _warn(message: str) -> None:
+    from rich.console import Console
+    from rich.markup import escape
+
+    Console(stderr=True).print(f"[bold yellow]warning:[/] {escape(message)}", highlight=False, soft_wrap=True)
+
+
+def _dry_run(scenario: Scenario, target) -> None:
+    """One control step on the measured robot, printed instead of sent."""
+    from .run import clamp_command
+
+    meas = target.measure()
+    raw, info = scenario.tracker.step(meas)
+    cmd, _ = clamp_command(raw, info.u, scenario.robot.limits)
+    print(target.describe(meas, cmd, info.state.value))
 
 
 def _with_progress(scenario: Scenario, target, opts: TrackOptions):

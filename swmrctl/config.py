@@ -12,6 +12,7 @@ import csv
 import difflib
 import math
 import numbers
+import re
 from importlib.resources import files
 from pathlib import Path
 from typing import Annotated, Any, Callable, Literal
@@ -38,6 +39,10 @@ __all__ = [
     "Limits",
     "ControlConfig",
     "NmpcConfig",
+    "HardwareConfig",
+    "WheelJoints",
+    "TopicsConfig",
+    "ros_name_problem",
     "TrajectoryConfig",
     "CirclePath",
     "SlalomPath",
@@ -193,6 +198,36 @@ def _waypoints(value: Any) -> tuple[tuple[float, float], ...]:
     return points
 
 
+# A ROS 2 name: tokens of letters, digits and underscores (not starting with a digit) joined by /.
+_ROS_NAME = re.compile(r"/?[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*")
+
+
+def ros_name_problem(value: Any, namespace: bool = False) -> str | None:
+    """Why `value` is not a valid ROS 2 topic name (or namespace, which may be empty); None if it is."""
+    if namespace and value == "":
+        return None
+    if not isinstance(value, str) or not _ROS_NAME.fullmatch(value) or (namespace and value == "/"):
+        what = "a ROS 2 namespace ('' for none)" if namespace else "a ROS 2 topic name"
+        return f"must be {what}: letters, digits and _ in parts joined by /, got {_show(value)}"
+    return None
+
+
+def _ros_name(namespace: bool) -> Callable[[Any], str]:
+    def check(value: Any) -> str:
+        problem = ros_name_problem(value, namespace)
+        if problem:
+            raise _invalid(problem)
+        return value
+
+    return check
+
+
+def _sign(value: Any) -> int:
+    if not _is_number(value) or value not in (1, -1):
+        raise _invalid(f"must be 1 or -1, got {_show(value)}")
+    return int(value)
+
+
 Real = Annotated[float, BeforeValidator(_number("a finite number"))]
 Positive = Annotated[float, BeforeValidator(_number("a positive number", lambda v: v > 0))]
 NonNegative = Annotated[float, BeforeValidator(_number("a number >= 0", lambda v: v >= 0))]
@@ -205,6 +240,9 @@ Gains = Annotated[
     tuple[float, float, float], BeforeValidator(_vector("a list of 3 positive numbers", 3, lambda v: v > 0))
 ]
 Bound = Annotated[tuple[float, float], BeforeValidator(_limit)]
+Sign = Annotated[int, BeforeValidator(_sign)]
+TopicName = Annotated[str, BeforeValidator(_ros_name(namespace=False))]
+Namespace = Annotated[str, BeforeValidator(_ros_name(namespace=True))]
 
 
 class _Section(BaseModel):
@@ -281,8 +319,58 @@ class NmpcConfig(_Section):
     sign_epsilon: Positive = 0.01  # m/s: ε of the sign constraints (8)
 
 
+class DriveJoint(_Section):
+    """A wheel's driving joint: commanded and measured in rad/s, ω_drive = sign · v_iW / r."""
+
+    joint: Name
+    sign: Sign = 1
+
+
+class SteerJoint(_Section):
+    """A wheel's steering joint: commanded and measured in rad, position = sign · β_i + offset."""
+
+    joint: Name
+    sign: Sign = 1
+    offset: Real = 0.0  # rad
+
+
+class WheelJoints(_Section):
+    drive: DriveJoint
+    steer: SteerJoint
+
+
+class TopicsConfig(_Section):
+    """ROS 2 topics of the drive driver, relative to the namespace unless they start with /."""
+
+    joint_trajectory: TopicName = "drives/joint_trajectory"  # trajectory_msgs/JointTrajectory, commands out
+    joint_states: TopicName = "drives/joint_states"  # sensor_msgs/JointState, measurements in
+    emergency_stop_state: TopicName = "emergency_stop_state"  # neo_msgs2/EmergencyStopState
+
+
+class HardwareConfig(_Section):
+    """How the real robot is driven over ROS 2 (target mpo700). Defaults: Neobotix's conventions (MPO700.md)."""
+
+    namespace: Namespace = ""
+    wheels: list[WheelJoints]  # the joints of every wheel, in the paper's wheel order (as `wheels` above)
+    topics: TopicsConfig = Field(default_factory=TopicsConfig)
+    joint_state_timeout: Positive = 0.1  # s: no joint state for this long stops the robot
+    startup_timeout: Positive = 5.0  # s: how long to wait for the driver's topics before giving up
+
+    @field_validator("wheels")
+    @classmethod
+    def _distinct_joints(cls, wheels: list[WheelJoints]) -> list[WheelJoints]:
+        seen: dict[str, str] = {}
+        for i, wheel in enumerate(wheels):
+            for kind in ("drive", "steer"):
+                name = getattr(wheel, kind).joint
+                if name in seen:
+                    raise _invalid(f"names joint {_show(name)} already used by {seen[name]}", i, kind, "joint")
+                seen[name] = f"wheels[{i}].{kind}"
+        return wheels
+
+
 class RobotConfig(_Section):
-    """A robot file: wheel geometry, limits, control and NMPC settings."""
+    """A robot file: wheel geometry, limits, control and NMPC settings, and how to drive the real robot."""
 
     name: Name
     wheels: list[WheelPos]
@@ -291,7 +379,7 @@ class RobotConfig(_Section):
     limits: Limits
     control: ControlConfig = Field(default_factory=ControlConfig)
     nmpc: NmpcConfig = Field(default_factory=NmpcConfig)
-    hardware: dict[str, Any] | None = None  # target-specific settings, read by the hardware driver
+    hardware: HardwareConfig | None = None  # only needed to drive the real robot
     _source: str = PrivateAttr("<dict>")
 
     @field_validator("wheels")
@@ -319,6 +407,12 @@ class RobotConfig(_Section):
                 "w_state",
             )
         self.nmpc = self.nmpc.model_copy(update={"w_state": weights})
+        if self.hardware is not None and len(self.hardware.wheels) != self.n:
+            raise _invalid(
+                f"must list the joints of all {self.n} wheels, in the order of `wheels`, got {len(self.hardware.wheels)}",
+                "hardware",
+                "wheels",
+            )
         low, high = self.limits.drive_acceleration
         if self.control.a_init > min(-low, high):
             raise _invalid(

@@ -81,6 +81,7 @@ def run_loop(
     limits = tracker.robot.limits
     period = tracker.period
     beta = None
+    next_step = time.perf_counter()  # realtime: when the next step is due
     try:
         while True:
             meas = target.measure()
@@ -104,7 +105,11 @@ def run_loop(
             if meas.t > max_duration:
                 raise RunFailed(f"the robot did not come to rest within {max_duration:.0f} s")
             if realtime:
-                time.sleep(max(0.0, period - (time.perf_counter() - t0)))
+                # Keep the steps on the period's grid: a step that sleeps `period` after its own work
+                # runs slow, and a robot would then travel further per step than the tracker integrates.
+                now = time.perf_counter()
+                next_step = max(next_step + period, now - period)
+                time.sleep(max(0.0, next_step - now))
     except BaseException as exc:
         if beta is not None:
             target.bring_to_rest(beta)

@@ -74,6 +74,7 @@ class Tracker:
         self.state: State | None = None
         self.v = 0.0
         self.omega = 0.0
+        self.applied = (0.0, 0.0)  # (v_1S, omega) the last command was made for: what odometry measures next
         self.kappa = 0.0
         self.a_sign = 1.0
         self.t_start: float | None = None
@@ -122,6 +123,7 @@ class Tracker:
         return WheelCommand(beta.copy(), np.zeros(self.n), drive), speed
 
     def _integrate(self, u: np.ndarray) -> None:
+        self.applied = (self.v, self.omega)
         self.v += self.period * u[0]
         self.omega += self.period * u[1]
 
@@ -140,8 +142,12 @@ class Tracker:
         vx, vy, w = meas.twist
         beta1 = meas.beta[0]
         v1 = (vx - w * a1) * np.cos(beta1) + (vy + w * b1) * np.sin(beta1)
-        self.v += self.odometry_gain * (v1 - self.v)
-        self.omega += self.odometry_gain * (w - self.omega)
+        # Odometry measures the period just ended, whose command was made for `applied`; the integrator
+        # has moved on by one step since. Blending the measurement into the current value instead would
+        # lag every open-loop ramp (Stopping would decelerate at 0.9 K and overrun the final pose).
+        v_applied, omega_applied = self.applied
+        self.v += self.odometry_gain * (v1 - v_applied)
+        self.omega += self.odometry_gain * (w - omega_applied)
 
     # ------------------------------------------------------------------ the step
     def step(self, meas: Measurement) -> tuple[WheelCommand, StepInfo]:

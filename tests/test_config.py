@@ -73,6 +73,21 @@ path:
 GOOD_CSV = "t,x,y,theta\n0,0,0,0\n1,1,0,0.1\n2,2,0.5,0.2\n3,3,1,0.3\n"
 
 
+# Lines 21-30 when appended to ROBOT.
+HARDWARE = """\
+hardware:
+  wheels:
+    - drive: {joint: d1}
+      steer: {joint: s1}
+    - drive: {joint: d2}
+      steer: {joint: s2}
+    - drive: {joint: d3}
+      steer: {joint: s3}
+    - drive: {joint: d4}
+      steer: {joint: s4}
+"""
+
+
 def write(tmp_path: Path, name: str, text: str) -> Path:
     path = tmp_path / name
     path.write_text(text, encoding="utf-8")
@@ -156,9 +171,15 @@ def test_robot_defaults_and_limit_pairs():
     assert robot.hardware is None and robot.source == "<dict>"
 
 
-def test_hardware_section_is_kept_raw(tmp_path):
-    robot = load_robot(write(tmp_path, "hw.yaml", ROBOT + "hardware:\n  joints: [a, b]\n  rate: 100\n"))
-    assert robot.hardware == {"joints": ["a", "b"], "rate": 100}
+def test_hardware_section_defaults(tmp_path):
+    robot = load_robot(write(tmp_path, "hw.yaml", ROBOT + HARDWARE))
+    hw = robot.hardware
+    assert [w.drive.joint for w in hw.wheels] == ["d1", "d2", "d3", "d4"]
+    assert [w.steer.joint for w in hw.wheels] == ["s1", "s2", "s3", "s4"]
+    assert {(w.drive.sign, w.steer.sign, w.steer.offset) for w in hw.wheels} == {(1, 1, 0.0)}
+    assert hw.namespace == "" and hw.joint_state_timeout == 0.1
+    assert (hw.topics.joint_trajectory, hw.topics.joint_states, hw.topics.emergency_stop_state) == (
+        "drives/joint_trajectory", "drives/joint_states", "emergency_stop_state")
 
 
 def test_ramp_default_and_degrees():
@@ -389,3 +410,62 @@ def test_missing_samples_csv_names_the_key(tmp_path):
         load_trajectory(write(tmp_path, "rec.yaml", SAMPLES_TRAJECTORY))
     assert caught.value.key == "path.file" and caught.value.line == 4
     assert caught.value.file == str(tmp_path / "rec.yaml")
+
+
+# ---------------------------------------------------------------------------------- hardware section
+
+
+def test_mpo700_hardware_follows_the_paper_order():
+    hw = load_robot("mpo700").hardware
+    corners = ["front_right", "front_left", "back_left", "back_right"]  # paper wheels 1..4
+    assert [w.drive.joint for w in hw.wheels] == [f"mpo_700_wheel_{c}_joint" for c in corners]
+    assert [w.steer.joint for w in hw.wheels] == [f"mpo_700_caster_{c}_joint" for c in corners]
+    assert {(w.drive.sign, w.steer.sign, w.steer.offset) for w in hw.wheels} == {(1, 1, 0.0)}
+
+
+def test_hardware_signs_offsets_and_topics(tmp_path):
+    text = edit(ROBOT + HARDWARE, "steer: {joint: s3}", "steer: {joint: s3, sign: -1, offset: 3.14159}")
+    text = edit(text, "drive: {joint: d2}", "drive: {joint: d2, sign: -1}")
+    text += "  namespace: /mpo_700\n  topics: {joint_states: /drives/joint_states}\n  joint_state_timeout: 0.2\n"
+    hw = load_robot(write(tmp_path, "hw.yaml", text)).hardware
+    assert hw.wheels[2].steer.sign == -1 and hw.wheels[2].steer.offset == pytest.approx(3.14159)
+    assert hw.wheels[1].drive.sign == -1
+    assert hw.namespace == "/mpo_700" and hw.topics.joint_states == "/drives/joint_states"
+    assert hw.topics.joint_trajectory == "drives/joint_trajectory" and hw.joint_state_timeout == 0.2
+
+
+BAD_HARDWARE = {
+    # name: (replace this, with this, key in the message, line in the message, words in the message)
+    "unknown-key": ("hardware:\n", "hardware:\n  rate: 100\n", "hardware.rate", 22, "unknown key"),
+    "unknown-joint-key": ("{joint: d2}", "{joint: d2, gear: 3}", "hardware.wheels[1].drive.gear", 25, "unknown key"),
+    "offset-on-drive": ("{joint: d1}", "{joint: d1, offset: 0.5}", "hardware.wheels[0].drive.offset", 23, "unknown"),
+    "missing-joint": ("{joint: s3}", "{sign: 1}", "hardware.wheels[2].steer.joint", 28, "missing"),
+    "missing-steer": ("      steer: {joint: s4}\n", "", "hardware.wheels[3].steer", 29, "missing"),
+    "empty-joint-name": ("{joint: d4}", "{joint: ''}", "hardware.wheels[3].drive.joint", 29, "non-empty"),
+    "bad-sign": ("{joint: s1}", "{joint: s1, sign: 2}", "hardware.wheels[0].steer.sign", 24, "1 or -1"),
+    "bool-sign": ("{joint: s1}", "{joint: s1, sign: true}", "hardware.wheels[0].steer.sign", 24, "1 or -1"),
+    "nan-offset": ("{joint: s2}", "{joint: s2, offset: .nan}", "hardware.wheels[1].steer.offset", 26, "finite"),
+    "repeated-joint": ("{joint: s4}", "{joint: d1}", "hardware.wheels[3].steer.joint", 30, "wheels[0].drive"),
+    "too-few-wheels": ("    - drive: {joint: d4}\n      steer: {joint: s4}\n", "", "hardware.wheels", 22, "all 4 wheels"),
+    "bad-topic": ("hardware:\n", "hardware:\n  topics: {joint_states: 'drives/joint states'}\n",
+                  "hardware.topics.joint_states", 22, "ROS 2 topic name"),
+    "unknown-topic": ("hardware:\n", "hardware:\n  topics: {cmd_vel: cmd_vel}\n", "hardware.topics.cmd_vel", 22,
+                      "unknown key"),
+    "bad-namespace": ("hardware:\n", "hardware:\n  namespace: 2robot\n", "hardware.namespace", 22, "namespace"),
+    "zero-timeout": ("hardware:\n", "hardware:\n  joint_state_timeout: 0\n", "hardware.joint_state_timeout", 22,
+                     "positive"),
+    "wheels-not-list": (HARDWARE, "hardware:\n  wheels: 4\n", "hardware.wheels", 22, "list"),
+    "not-a-mapping": (HARDWARE, "hardware: [a, b]\n", "hardware", 21, "mapping"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_HARDWARE))
+def test_bad_hardware_section_is_rejected(tmp_path, case):
+    old, new, key, line, words = BAD_HARDWARE[case]
+    path = write(tmp_path, f"{case}.yaml", edit(ROBOT + HARDWARE, old, new))
+    with pytest.raises(ConfigError) as caught:
+        load_robot(path)
+    err = caught.value
+    assert str(err).startswith(f"robot file {path}")
+    assert (err.key, err.line) == (key, line), str(err)
+    assert words in err.message, str(err)

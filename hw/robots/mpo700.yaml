@@ -45,3 +45,27 @@ nmpc:
   # slack_penalty: 1000.0    # weight of the slack variables that soften the bounds
   # bound_margin: 0.02       # fraction of each bound kept free as a safety margin
   # sign_epsilon: 0.01       # [m/s] ε of the sign constraints (8)
+
+# The real robot, driven over ROS 2 (`swmrctl track --target mpo700`): Neobotix's neo_omnidrive_socketcan
+# driver with the joints of neo_mpo_700-2. Check them on your robot (its launch and config files,
+# `swmrctl track --target mpo700 --dry-run`) before driving it.
+hardware:
+  namespace: ""              # ROS namespace of the robot's nodes ('' for none; --namespace overrides)
+  wheels:                    # in the paper's order, as `wheels` above
+    - drive: {joint: mpo_700_wheel_front_right_joint}    # paper wheel 1: front-right
+      steer: {joint: mpo_700_caster_front_right_joint}
+    - drive: {joint: mpo_700_wheel_front_left_joint}     # paper wheel 2: front-left
+      steer: {joint: mpo_700_caster_front_left_joint}
+    - drive: {joint: mpo_700_wheel_back_left_joint}      # paper wheel 3: rear-left
+      steer: {joint: mpo_700_caster_back_left_joint}
+    - drive: {joint: mpo_700_wheel_back_right_joint}     # paper wheel 4: rear-right
+      steer: {joint: mpo_700_caster_back_right_joint}
+  # Optional, shown with their defaults:
+  # Each joint may set `sign` (1 or -1) and a steer joint an `offset` [rad]:
+  #   steer position = sign · β_i + offset, drive velocity [rad/s] = sign · v_iW / wheel_radius.
+  # topics:                  # relative to the namespace unless they start with /
+  #   joint_trajectory: drives/joint_trajectory
+  #   joint_states: drives/joint_states
+  #   emergency_stop_state: emergency_stop_state
+  # joint_state_timeout: 0.1 # [s] no joint state for this long stops the robot
+  # startup_timeout: 5.0     # [s] wait this long for the driver's topics before giving up

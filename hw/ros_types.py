@@ -1,0 +1,90 @@
+"""The ROS 2 messages the MPO-700's drive stack speaks, as DDS IDL types (no ROS installation needed).
+
+A ROS 2 message `pkg/msg/Name` travels on DDS as the struct `pkg::msg::dds_::Name_` with its fields in the
+order of the .msg file, and a ROS topic `/a/b` is the DDS topic `rt/a/b`; a ROS 2 node therefore sees these
+types under their ROS names. Field order and types follow ros2/common_interfaces (Jazzy) and
+neobotix/neo_msgs2.
+"""
+
+# No `from __future__ import annotations`: cyclonedds reads the field annotations as types.
+from dataclasses import dataclass, field
+
+from cyclonedds.idl import IdlStruct
+from cyclonedds.idl.types import float64, int16, int32, sequence, uint32
+
+
+@dataclass
+class Time(IdlStruct, typename="builtin_interfaces::msg::dds_::Time_"):
+    sec: int32 = 0
+    nanosec: uint32 = 0
+
+    @classmethod
+    def from_seconds(cls, t: float) -> "Time":
+        sec = int(t // 1)
+        return cls(sec, min(int(round((t - sec) * 1e9)), 999_999_999))
+
+    def seconds(self) -> float:
+        return self.sec + 1e-9 * self.nanosec
+
+
+@dataclass
+class Duration(IdlStruct, typename="builtin_interfaces::msg::dds_::Duration_"):
+    sec: int32 = 0
+    nanosec: uint32 = 0
+
+
+@dataclass
+class Header(IdlStruct, typename="std_msgs::msg::dds_::Header_"):
+    stamp: Time = field(default_factory=Time)
+    frame_id: str = ""
+
+
+@dataclass
+class JointTrajectoryPoint(IdlStruct, typename="trajectory_msgs::msg::dds_::JointTrajectoryPoint_"):
+    positions: sequence[float64] = field(default_factory=list)
+    velocities: sequence[float64] = field(default_factory=list)
+    accelerations: sequence[float64] = field(default_factory=list)
+    effort: sequence[float64] = field(default_factory=list)
+    time_from_start: Duration = field(default_factory=Duration)
+
+
+@dataclass
+class JointTrajectory(IdlStruct, typename="trajectory_msgs::msg::dds_::JointTrajectory_"):
+    header: Header = field(default_factory=Header)
+    joint_names: sequence[str] = field(default_factory=list)
+    points: sequence[JointTrajectoryPoint] = field(default_factory=list)
+
+
+@dataclass
+class JointState(IdlStruct, typename="sensor_msgs::msg::dds_::JointState_"):
+    header: Header = field(default_factory=Header)
+    name: sequence[str] = field(default_factory=list)
+    position: sequence[float64] = field(default_factory=list)
+    velocity: sequence[float64] = field(default_factory=list)
+    effort: sequence[float64] = field(default_factory=list)
+
+
+# neo_msgs2/msg/EmergencyStopState constants (int16 in the .msg).
+EMFREE = 0  # operating normally
+EMSTOP = 1  # emergency stop active (button pressed, obstacle in the scanner's safety field)
+EMCONFIRMED = 2  # stop confirmed, the system is going back to normal
+EMERGENCY_STATE_NAMES = {EMFREE: "EMFREE", EMSTOP: "EMSTOP", EMCONFIRMED: "EMCONFIRMED"}
+
+
+@dataclass
+class EmergencyStopState(IdlStruct, typename="neo_msgs2::msg::dds_::EmergencyStopState_"):
+    header: Header = field(default_factory=Header)
+    emergency_button_stop: bool = False
+    scanner_stop: bool = False
+    software_stop: bool = False
+    remote_emergency_stop: bool = False
+    arm_emergency_stop: bool = False
+    emergency_state: int16 = EMFREE
+
+
+def dds_topic(namespace: str, name: str) -> str:
+    """The DDS topic of ROS topic `name` resolved in `namespace` (a leading / makes `name` absolute)."""
+    if name.startswith("/"):
+        return "rt" + name
+    ns = namespace.strip("/")
+    return f"rt/{ns}/{name}" if ns else f"rt/{name}"

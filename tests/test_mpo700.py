@@ -1,0 +1,511 @@
+"""Target mpo700 over DDS, on loopback only: against the fake MPO-700 drive node (its own process), its safety
+behaviour, the dry run, and interop with a real ROS 2 node.
+
+Every test gets its own domain id (drawn at random per run) and namespace, so that concurrent runs on one
+machine do not hear each other. CYCLONEDDS_URI is set to MPO700.md's loopback configuration before any
+participant exists, here and in every process the tests start.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+pytest.importorskip("cyclonedds")
+
+LOOPBACK = (
+    '<CycloneDDS xmlns="https://cdds.io/config"><Domain Id="any">'
+    '<General><Interfaces><NetworkInterface name="lo"/></Interfaces><AllowMulticast>false</AllowMulticast></General>'
+    "<Discovery><ParticipantIndex>auto</ParticipantIndex><MaxAutoParticipantIndex>32</MaxAutoParticipantIndex>"
+    '<Peers><Peer address="127.0.0.1"/></Peers></Discovery>'
+    "</Domain></CycloneDDS>"
+)
+os.environ["CYCLONEDDS_URI"] = LOOPBACK  # Cyclone reads it when this process creates its first domain
+
+from cyclonedds.domain import DomainParticipant  # noqa: E402
+from cyclonedds.pub import DataWriter  # noqa: E402
+from cyclonedds.sub import DataReader  # noqa: E402
+from cyclonedds.topic import Topic  # noqa: E402
+
+from hw.base import WheelCommand  # noqa: E402
+from hw.mpo700 import QOS, Mpo700  # noqa: E402
+from hw.ros_types import (  # noqa: E402
+    EmergencyStopState,
+    JointState,
+    JointTrajectory,
+    JointTrajectoryPoint,
+    dds_topic,
+)
+from swmrctl.app import build_scenario  # noqa: E402
+from swmrctl.cli import app  # noqa: E402
+from swmrctl.config import load_robot  # noqa: E402
+from swmrctl.run import RunFailed, run_loop  # noqa: E402
+from swmrctl.tracker import State  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+ROBOT = load_robot("mpo700")
+JOINTS = [name for w in ROBOT.hardware.wheels for name in (w.drive.joint, w.steer.joint)]
+DOMAINS = iter(random.Random().sample(range(1, 233), 232))
+RUNS = itertools.count()
+
+
+class Bus:
+    """One test's DDS domain and namespace, seen from this process: spies on topics, writers, started processes."""
+
+    def __init__(self, tmp_path: Path):
+        self.domain = next(DOMAINS)
+        self.namespace = f"swmrctl_test_{os.getpid()}_{next(RUNS)}"
+        self.tmp = tmp_path
+        self.participant = DomainParticipant(self.domain)
+        self.processes: list[subprocess.Popen] = []
+        self._topics: dict[str, Topic] = {}
+        self._spies: list[Spy] = []
+
+    def topic(self, key: str, data_type) -> Topic:
+        name = dds_topic(self.namespace, getattr(ROBOT.hardware.topics, key))
+        if name not in self._topics:
+            self._topics[name] = Topic(self.participant, name, data_type, qos=QOS)
+        return self._topics[name]
+
+    def spy(self, key: str, data_type) -> "Spy":
+        spy = Spy(DataReader(self.participant, self.topic(key, data_type), qos=QOS), data_type)
+        self._spies.append(spy)
+        return spy
+
+    def writer(self, key: str, data_type) -> DataWriter:
+        return DataWriter(self.participant, self.topic(key, data_type), qos=QOS)
+
+    def start(self, name: str, *argv: str) -> subprocess.Popen:
+        out, err = open(self.tmp / f"{name}.out", "w"), open(self.tmp / f"{name}.err", "w")
+        process = subprocess.Popen([sys.executable, *argv], stdout=out, stderr=err, cwd=self.tmp,
+                                   env={**os.environ, "CYCLONEDDS_URI": LOOPBACK})
+        self.processes.append(process)
+        return process
+
+    def output(self, name: str) -> str:
+        return (self.tmp / f"{name}.out").read_text() + (self.tmp / f"{name}.err").read_text()
+
+    def start_fake_drive(self, *args: str, robot: str = "mpo700") -> subprocess.Popen:
+        process = self.start("fake", "-m", "hw.fake_drive", "--robot", robot, "--namespace", self.namespace,
+                             "--domain-id", str(self.domain), *args)
+        wait_until(lambda: "fake_drive: ready" in self.output("fake") or process.poll() is not None, 20)
+        assert process.poll() is None, self.output("fake")
+        return process
+
+    def start_track(self, *args: str) -> subprocess.Popen:
+        return self.start("track", "-m", "swmrctl.cli", "track", "--target", "mpo700", "--namespace",
+                          self.namespace, "--domain-id", str(self.domain), "--quiet", "--out", str(self.tmp / "run"),
+                          *args)
+
+    def close(self) -> None:
+        for process in self.processes:
+            if process.poll() is None:
+                process.kill()
+            process.wait()
+        for spy in self._spies:
+            spy.close()
+
+
+class Spy:
+    """Every message on a topic, with the monotonic time it arrived, taken by a thread of this process."""
+
+    def __init__(self, reader: DataReader, data_type):
+        self.reader, self.data_type = reader, data_type
+        self.messages: list[tuple[float, object]] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            for msg in self.reader.take(N=100):
+                if isinstance(msg, self.data_type):
+                    self.messages.append((time.monotonic(), msg))
+            time.sleep(0.002)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join()
+
+
+@pytest.fixture
+def bus(tmp_path):
+    b = Bus(tmp_path)
+    yield b
+    b.close()
+
+
+def wait_until(condition, timeout: float) -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, "timed out"
+        time.sleep(0.02)
+
+
+def drive_velocities(msg: JointTrajectory) -> list[float]:
+    return list(msg.points[0].velocities[0::2])
+
+
+def moving(spy: Spy) -> bool:
+    return any(abs(v) > 1e-3 for _, msg in spy.messages for v in drive_velocities(msg))
+
+
+def assert_brought_to_rest(commands: Spy) -> None:
+    """The last command stops every drive and holds every steering angle."""
+    last = commands.messages[-1][1]
+    assert drive_velocities(last) == [0.0] * ROBOT.n
+    assert list(last.points[0].velocities[1::2]) == [0.0] * ROBOT.n
+
+
+def robot_file(tmp_path: Path, *edits: tuple[str, str]) -> Path:
+    text = (REPO / "hw" / "robots" / "mpo700.yaml").read_text()
+    for old, new in edits:
+        assert old in text
+        text = text.replace(old, new)
+    path = tmp_path / "robot.yaml"
+    path.write_text(text)
+    return path
+
+
+# ----------------------------------------------------------------------------------- command line
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--target", "sim", "--dry-run"], "--dry-run applies to a real robot"),
+    (["--target", "sim", "--namespace", "robot"], "--namespace applies to a real robot"),
+    (["--target", "mpo700", "--namespace", "2robot"], "--namespace must be a ROS 2 namespace"),
+    (["--target", "mpo700", "--domain-id", "233"], "--domain-id must be in 0..232"),
+    (["--target", "mpo700", "--robot", "duo2"], "has no `hardware` section"),
+])
+def test_bad_robot_options_exit_2(args, needle):
+    result = CliRunner().invoke(app, ["track", *args, "-q"])
+    assert result.exit_code == 2, result.output
+    assert needle in result.output and "Traceback" not in result.output
+
+
+def test_bad_ros_domain_id_exits_2(monkeypatch):
+    monkeypatch.setenv("ROS_DOMAIN_ID", "robot")
+    result = CliRunner().invoke(app, ["track", "--target", "mpo700", "-q"])
+    assert result.exit_code == 2 and "ROS_DOMAIN_ID must be a whole number" in result.output
+
+
+def test_missing_cyclonedds_names_the_extra(monkeypatch):
+    import importlib.util
+
+    find_spec = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "cyclonedds" else find_spec(name, *a))
+    result = CliRunner().invoke(app, ["track", "--target", "mpo700", "-q"])
+    assert result.exit_code == 2
+    assert "needs the package cyclonedds" in result.output and "pip install 'swmrctl[mpo700]'" in result.output
+
+
+# ------------------------------------------------------------------------------------------- a full run
+
+
+def test_tracks_the_circle_against_the_fake_drive(bus):
+    commands = bus.spy("joint_trajectory", JointTrajectory)
+    states = bus.spy("joint_states", JointState)
+    track = bus.start_track("--trajectory", "circle-tangent")
+    time.sleep(1.5)  # swmrctl waits for the driver; it must not publish meanwhile
+    assert track.poll() is None, bus.output("track")
+    assert commands.messages == []
+    bus.start_fake_drive()
+    assert track.wait(timeout=150) == 0, bus.output("track")
+
+    summary = json.loads((bus.tmp / "run" / "summary.json").read_text())
+    assert summary["target"] == "mpo700"
+    assert summary["fsm_states"] == ["Ready", "Starting", "Moving", "Stopping", "Ready"]
+    assert summary["bounds"]["violations"] == 0
+    assert summary["singularity"]["steering_flips"] == 0
+    assert summary["final"]["e_p"] < 0.02
+    assert summary["tracking"]["e_p_max"] < 0.05
+    # In real time: one step per control period.
+    assert summary["duration_s"] == pytest.approx(summary["steps"] / ROBOT.control.rate_hz, rel=0.02)
+    span = commands.messages[-1][0] - commands.messages[0][0]
+    assert span == pytest.approx(summary["duration_s"], rel=0.05)
+
+    assert commands.messages[0][0] > states.messages[0][0]  # nothing before the first joint state
+    assert len(commands.messages) == summary["steps"]
+    msg = commands.messages[-1][1]
+    assert list(msg.joint_names) == JOINTS and len(msg.points) == 1
+    assert len(msg.points[0].positions) == len(msg.points[0].velocities) == 2 * ROBOT.n
+    assert msg.points[0].time_from_start.nanosec == round(1e9 / ROBOT.control.rate_hz)
+    assert_brought_to_rest(commands)
+
+
+# --------------------------------------------------------------------------------------------- safety
+
+
+def start_moving(bus, *fake_args: str) -> tuple[Spy, subprocess.Popen, subprocess.Popen]:
+    commands = bus.spy("joint_trajectory", JointTrajectory)
+    fake = bus.start_fake_drive(*fake_args)
+    track = bus.start_track("--trajectory", "circle-tangent")
+    wait_until(lambda: moving(commands) or track.poll() is not None, 30)
+    assert track.poll() is None, bus.output("track")
+    return commands, fake, track
+
+
+def test_lost_joint_states_stop_the_robot(bus):
+    commands, fake, track = start_moving(bus)
+    fake.kill()
+    assert track.wait(timeout=30) == 1
+    output = bus.output("track")
+    assert "JointStatesLost during the run: no joint state on" in output and "brought to rest" in output
+    assert "Traceback" not in output
+    assert "(hardware.joint_state_timeout 0.1 s)" in output
+    assert_brought_to_rest(commands)
+
+
+def test_emergency_stop_stops_the_robot(bus):
+    commands, fake, track = start_moving(bus, "--emergency-stop-after", "1.0")
+    assert track.wait(timeout=30) == 1
+    output = bus.output("track")
+    assert "the robot's emergency stop is EMSTOP (software)" in output and "brought to rest" in output
+    assert "Traceback" not in output
+    assert_brought_to_rest(commands)
+
+
+def test_sigterm_stops_the_robot(bus):
+    commands, fake, track = start_moving(bus)
+    track.send_signal(signal.SIGTERM)
+    assert track.wait(timeout=30) == 1
+    assert "interrupted; the robot was brought to rest" in bus.output("track")
+    assert_brought_to_rest(commands)
+
+
+def test_controller_exception_stops_the_robot(bus, monkeypatch):
+    commands = bus.spy("joint_trajectory", JointTrajectory)
+    bus.start_fake_drive()
+    scenario = build_scenario("mpo700", "circle-tangent", "clarabel-rti")
+    previous = signal.getsignal(signal.SIGTERM)
+    target = Mpo700(scenario.robot, scenario.reference.start_pose(), bus.namespace, bus.domain)
+    assert signal.getsignal(signal.SIGTERM) is not previous  # SIGTERM stops the run while the target is open
+    step, steps = scenario.tracker.step, itertools.count()
+
+    def failing_step(meas):
+        if next(steps) == 75:
+            raise FloatingPointError("injected")
+        return step(meas)
+
+    monkeypatch.setattr(scenario.tracker, "step", failing_step)
+    try:
+        with pytest.raises(RunFailed, match="FloatingPointError during the run: injected; the robot was brought to rest"):
+            run_loop(scenario.tracker, target, 60.0, realtime=True)
+    finally:
+        target.close()
+    assert signal.getsignal(signal.SIGTERM) is previous
+    wait_until(lambda: len(commands.messages) >= 76, 5)
+    assert moving(commands)
+    assert_brought_to_rest(commands)
+
+
+def test_wheels_without_an_icr_are_regulated_first(bus):
+    # Wheels 1 and 3 along x, 2 and 4 along y: no point is the ICR of all four.
+    bus.start_fake_drive("--steering", "0,1.5708,0,1.5708")
+    scenario = build_scenario("mpo700", "line", "clarabel-rti")
+    tracker = scenario.tracker
+    target = Mpo700(scenario.robot, scenario.reference.start_pose(), bus.namespace, bus.domain)
+    states, beta = [], None
+    try:
+        deadline = time.monotonic() + 20
+        while tracker.state != State.STARTING and time.monotonic() < deadline:
+            meas = target.measure()
+            beta = meas.beta
+            cmd, info = tracker.step(meas)
+            target.command(cmd)
+            if not states or states[-1] != info.state:
+                states.append(info.state)
+            time.sleep(tracker.period)
+    finally:
+        if beta is not None:
+            target.bring_to_rest(beta)
+        target.close()
+    assert states == [State.NOICR, State.READY]
+    assert tracker.state == State.STARTING
+
+
+def test_nothing_is_published_without_joint_states(bus):
+    commands = bus.spy("joint_trajectory", JointTrajectory)
+    robot = robot_file(bus.tmp, ("  # startup_timeout: 5.0", "  startup_timeout: 1.0"))
+    track = bus.start_track("--robot", str(robot))
+    assert track.wait(timeout=30) == 1
+    output = bus.output("track")
+    assert "did not answer within 1 s: no joint states on rt/" in output
+    assert "no emergency stop state on" in output and "Nothing was commanded" in output
+    time.sleep(0.2)
+    assert commands.messages == []
+    assert not (bus.tmp / "run").exists()
+
+
+def test_unknown_joint_names_are_reported(bus):
+    robot = robot_file(bus.tmp, ("mpo_700_caster_back_left_joint", "caster_rear_left"))
+    bus.start_fake_drive()  # the shipped robot file: its joint names differ from the one swmrctl reads
+    track = bus.start_track("--robot", str(robot))
+    assert track.wait(timeout=30) == 2
+    output = bus.output("track")
+    assert "lack the joints caster_rear_left named in the robot file's hardware.wheels" in output
+    assert "Nothing was commanded" in output and "Traceback" not in output
+
+
+# ------------------------------------------------------------------------------------------- dry run
+
+
+def test_dry_run_reads_the_robot_and_sends_nothing(bus):
+    # Signs and offsets apply both ways: the fake drive reports, and swmrctl reads back, beta = 0.3 everywhere.
+    robot = robot_file(
+        bus.tmp,
+        ("steer: {joint: mpo_700_caster_back_left_joint}", "steer: {joint: mpo_700_caster_back_left_joint, "
+                                                           "sign: -1, offset: 1.5}"),
+        ("drive: {joint: mpo_700_wheel_front_left_joint}", "drive: {joint: mpo_700_wheel_front_left_joint, sign: -1}"),
+    )
+    commands = bus.spy("joint_trajectory", JointTrajectory)
+    bus.start_fake_drive("--steering", "0.3,0.3,0.3,0.3", robot=str(robot))
+    trajectory = bus.tmp / "line.yaml"
+    trajectory.write_text((REPO / "trajectories" / "line.yaml").read_text() + "start_pose: [1.0, 0.0, 0.0]\n")
+    track = bus.start_track("--robot", str(robot), "--trajectory", str(trajectory), "--dry-run")
+    assert track.wait(timeout=30) == 0, bus.output("track")
+    output = bus.output("track")
+    assert "warning: start_pose and start_steering of the trajectory file are ignored on a real robot" in output
+    assert f"Would publish on {dds_topic(bus.namespace, 'drives/joint_trajectory')} (nothing was sent)" in output
+    rows = {int(line.split()[0]): line.split() for line in output.splitlines() if line.strip()[:1].isdigit()}
+    assert sorted(rows) == [1, 2, 3, 4]
+    for i, wheel in enumerate(ROBOT.hardware.wheels, 1):
+        wheel_no, drive, velocity, steer, position, beta = rows[i]
+        assert (drive, steer) == (wheel.drive.joint, wheel.steer.joint)
+        assert float(beta) == pytest.approx(0.3, abs=1e-3) and float(velocity) == 0.0
+        assert float(position) == pytest.approx(1.2 if i == 3 else 0.3, abs=1e-3)  # -0.3 + 1.5 on wheel 3
+    time.sleep(0.3)
+    assert commands.messages == []
+    assert not (bus.tmp / "run").exists()
+
+
+# ------------------------------------------------------------------------------------ the fake drive
+
+
+def test_fake_drive_rejects_malformed_commands(bus):
+    states = bus.spy("joint_states", JointState)
+    bus.start_fake_drive()
+    writer = bus.writer("joint_trajectory", JointTrajectory)
+    wait_until(lambda: writer.get_matched_subscriptions(), 10)
+    velocities = [2.0 if k % 2 == 0 else 0.0 for k in range(len(JOINTS))]
+
+    def command(velocities, positions=(0.0,) * len(JOINTS)):
+        writer.write(JointTrajectory(joint_names=JOINTS, points=[
+            JointTrajectoryPoint(positions=list(positions), velocities=list(velocities))]))
+
+    def last_drive_velocities():
+        msg = states.messages[-1][1]
+        return [msg.velocity[msg.name.index(w.drive.joint)] for w in ROBOT.hardware.wheels]
+
+    for _ in range(25):
+        command(velocities)
+        time.sleep(0.02)
+    assert last_drive_velocities() == pytest.approx([2.0] * ROBOT.n)
+    for _ in range(5):
+        command(velocities[:6])  # wheel 4's drive joint comes last: it has no velocity
+        time.sleep(0.02)
+    assert last_drive_velocities() == [0.0] * ROBOT.n
+    assert "rejected malformed JointTrajectory: wheel 4 lacks its drive velocity" in bus.output("fake")
+    command(velocities, positions=[0.0] * 5)  # wheels 3 and 4 have no steering position
+    wait_until(lambda: "wheel 3 lacks its steering position, wheel 4 lacks its steering position"
+               in bus.output("fake"), 5)
+
+
+# ---------------------------------------------------------------------------------- a real ROS 2 node
+
+ROS_PYTHON = Path(os.environ.get("SWMRCTL_ROS_PYTHON", REPO / ".venv-ros" / "bin" / "python"))
+
+# Fast DDS (the only RMW the Jazzy wheels bring) on loopback only: UDP on 127.0.0.1, unicast discovery.
+FASTDDS_LOOPBACK = """\
+<?xml version="1.0" encoding="UTF-8" ?>
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <transport_descriptors>
+    <transport_descriptor>
+      <transport_id>loopback</transport_id>
+      <type>UDPv4</type>
+      <interfaceWhiteList><address>127.0.0.1</address></interfaceWhiteList>
+    </transport_descriptor>
+  </transport_descriptors>
+  <participant profile_name="loopback" is_default_profile="true">
+    <rtps>
+      <useBuiltinTransports>false</useBuiltinTransports>
+      <userTransports><transport_id>loopback</transport_id></userTransports>
+      <builtin>
+        <metatrafficUnicastLocatorList><locator><udpv4><address>127.0.0.1</address></udpv4></locator></metatrafficUnicastLocatorList>
+        <initialPeersList><locator><udpv4><address>127.0.0.1</address></udpv4></locator></initialPeersList>
+      </builtin>
+      <defaultUnicastLocatorList><locator><udpv4><address>127.0.0.1</address></udpv4></locator></defaultUnicastLocatorList>
+    </rtps>
+  </participant>
+</profiles>
+"""
+
+
+@pytest.mark.skipif(not ROS_PYTHON.exists(), reason=f"no ROS 2 Jazzy wheels at {ROS_PYTHON} (hw/install-test-deps.sh "
+                                                    "creates that venv; SWMRCTL_ROS_PYTHON names another)")
+def test_a_ros2_node_sees_our_topics_and_takes_our_commands(bus):
+    profile = bus.tmp / "fastdds.xml"
+    profile.write_text(FASTDDS_LOOPBACK)
+    steer = [0.1, -0.2, 2.9, -3.0]
+    out, err = open(bus.tmp / "ros.out", "w"), open(bus.tmp / "ros.err", "w")
+    node = subprocess.Popen(
+        [str(ROS_PYTHON), str(REPO / "tests" / "ros2_interop_node.py"), "--namespace", bus.namespace,
+         "--joints", ",".join(JOINTS), "--steer-positions", ",".join(map(str, steer)), "--commands", "5"],
+        stdout=out, stderr=err,
+        env={**os.environ, "ROS_DOMAIN_ID": str(bus.domain), "RMW_IMPLEMENTATION": "rmw_fastrtps_cpp",
+             "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "FASTRTPS_DEFAULT_PROFILES_FILE": str(profile),
+             "FASTDDS_DEFAULT_PROFILES_FILE": str(profile)},
+    )
+    bus.processes.append(node)
+    emergency = bus.writer("emergency_stop_state", EmergencyStopState)
+    stop = threading.Event()
+
+    def publish_emergency_free():  # the relay board's part, which no ROS wheel brings (neo_msgs2)
+        while not stop.wait(0.1):
+            emergency.write(EmergencyStopState())
+
+    publisher = threading.Thread(target=publish_emergency_free, daemon=True)
+    publisher.start()
+    try:
+        target = Mpo700(ROBOT, (0.0, 0.0, 0.0), bus.namespace, bus.domain)
+        try:
+            meas = target.measure()
+            np.testing.assert_allclose(meas.beta, steer)
+            rate = np.array([0.5, -0.5, 1.0, 0.0])
+            drive = np.array([0.09, 0.18, -0.09, 0.0])
+            for _ in range(20):
+                target.command(WheelCommand(meas.beta, rate, drive))
+                time.sleep(0.02)
+        finally:
+            target.close()
+        assert node.wait(timeout=30) == 0, (bus.tmp / "ros.err").read_text()
+    finally:
+        stop.set()
+        publisher.join()
+    lines = [json.loads(line) for line in (bus.tmp / "ros.out").read_text().splitlines()]
+    graph = lines[-1]["topics"]
+    ns = "/" + bus.namespace
+    assert graph[f"{ns}/drives/joint_trajectory"] == ["trajectory_msgs/msg/JointTrajectory"]
+    assert graph[f"{ns}/drives/joint_states"] == ["sensor_msgs/msg/JointState"]
+    assert graph[f"{ns}/emergency_stop_state"] == ["neo_msgs2/msg/EmergencyStopState"]
+    commands = lines[:-1]
+    assert len(commands) >= 5
+    for received in commands:
+        assert received["joint_names"] == JOINTS and received["points"] == 1
+        period = 1 / ROBOT.control.rate_hz
+        np.testing.assert_allclose(received["positions"][1::2], np.array(steer) + rate * period)
+        np.testing.assert_allclose(received["velocities"][0::2], drive / ROBOT.wheel_radius)
+        np.testing.assert_allclose(received["velocities"][1::2], rate)
+        assert received["time_from_start"] == pytest.approx(period, abs=1e-9)
