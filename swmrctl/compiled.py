@@ -21,6 +21,9 @@ import numpy as np
 import platformdirs
 
 
+_warned_no_compiler = False
+
+
 def cache_dir() -> Path:
     root = os.environ.get("SWMRCTL_CACHE_DIR") or platformdirs.user_cache_dir("swmrctl")
     path = Path(root) / "casadi"
@@ -42,6 +45,11 @@ def compile_function(fn: ca.Function, flags: tuple[str, ...] = ("-O2",)) -> ca.F
     """Return a compiled equivalent of fn (or fn itself when no compiler is available)."""
     cc = compiler()
     if cc is None:
+        global _warned_no_compiler
+        if not _warned_no_compiler:
+            warnings.warn("no C compiler (gcc) found: swmrctl evaluates its symbolic functions in CasADi's "
+                          "virtual machine, which is several times slower", stacklevel=2)
+            _warned_no_compiler = True
         return fn
     name = fn.name()
     with tempfile.TemporaryDirectory(prefix="swmrctl-gen-") as tmp:

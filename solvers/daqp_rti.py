@@ -1,0 +1,131 @@
+"""Condensed real-time iteration with DAQP: one Gauss-Newton step per control step, as a dense QP.
+
+The same Gauss-Newton QP as `clarabel-rti`, with the states eliminated: the linearised dynamics
+delta_chi_{j+1} = A_j delta_chi_j + B_j delta_u_j - h_{j+1} (h the shooting defects, delta_chi_0 = 0
+since node 0 is the measured state) give delta_w = M delta_u + m, so the QP lives in the input
+increments and the slacks only:
+
+    min 1/2 du' H du + f' du + rho 1'sigma + eps/2 |sigma|^2
+    s.t. lbg - g_hat - sigma <= C du <= ubg - g_hat + sigma,  sigma >= 0,  box on u
+
+The condensed matrices (H, f, C, g_hat, M, m) are ONE compiled CasADi function of (w_bar, p); DAQP
+(a dual active-set solver) solves the small dense QP, warm-started with the previous active set.
+The slacks are DAQP's own soft constraints, so the QP has only the 3N input increments as
+variables; the tiny eps keeps the slack subproblem strictly convex, and the L1 term stays exact
+(its gradient rho dominates eps * sigma near sigma = 0).
+"""
+
+from __future__ import annotations
+
+import time
+
+import casadi as ca
+import daqp
+import numpy as np
+
+from swmrctl.compiled import fast
+from swmrctl.model import NU, NX
+from swmrctl.ocp import OCP
+
+from .base import Backend, Solution
+
+SLACK_CURVATURE = 1e-3
+
+
+def condensed_qp_function(ocp: OCP) -> tuple[ca.Function, np.ndarray]:
+    """(w_bar, p) -> (H, f, C, g_hat, M, m); also returns the indices of the inputs in w."""
+    N, w, p = ocp.N, ocp.w, ocp.p
+    nu = NU * N
+    du = ca.SX.sym("du", nu)
+    h = ocp.equality
+    Jh = ca.jacobian(h, w)
+    x_cols = lambda j: list(range(NX * j, NX * (j + 1)))  # noqa: E731
+    u_off = NX * (N + 1)
+    u_cols = lambda j: list(range(u_off + NU * j, u_off + NU * (j + 1)))  # noqa: E731
+    # Node 0 row block is chi_0 - chi_k; the others chi_{j+1} - F(chi_j, u_j).
+    dchi = [-h[0:NX]]
+    for j in range(N):
+        rows = list(range(NX * (j + 1), NX * (j + 2)))
+        A = -Jh[rows, x_cols(j)]
+        B = -Jh[rows, u_cols(j)]
+        dchi.append(ca.mtimes(A, dchi[-1]) + ca.mtimes(B, du[NU * j:NU * (j + 1)]) - h[rows])
+    dw = ca.vertcat(*dchi, du)
+    M = ca.jacobian(dw, du)
+    m = ca.substitute(dw, du, ca.DM.zeros(nu))
+    Jr = ca.mtimes(ca.jacobian(ocp.residual, w), M)
+    r_hat = ocp.residual + ca.mtimes(ca.jacobian(ocp.residual, w), m)
+    H = 2 * ca.mtimes(Jr.T, Jr)
+    f = 2 * ca.mtimes(Jr.T, r_hat)
+    Jg = ca.jacobian(ocp.inequality, w)
+    C = ca.mtimes(Jg, M)
+    g_hat = ocp.inequality + ca.mtimes(Jg, m)
+    fn = ca.Function(
+        "condensed_qp", [w, p],
+        [ca.densify(H), ca.densify(f), ca.densify(C), ca.densify(g_hat), ca.densify(M), ca.densify(m)],
+        ["w_bar", "p"], ["H", "f", "C", "g_hat", "M", "m"],
+    )
+    u_index = np.arange(u_off, u_off + nu)
+    return fn, u_index
+
+
+SOFT = 8  # DAQP's sense flag: a constraint it may violate at a price
+
+
+class DaqpRti(Backend):
+    name = "daqp-rti"
+    kind = "RTI"
+
+    def __init__(self, ocp: OCP):
+        super().__init__(ocp)
+        fn, self.u_index = condensed_qp_function(ocp)
+        self._qp = fast(fn)
+        nu, ng = self.u_index.size, ocp.ng
+        self.nu, self.ng = nu, ng
+        # Simple bounds on du first (the input boxes), then every softened row C du in [lo, hi].
+        self.bu = np.full(nu + ng, np.inf)
+        self.bl = np.full(nu + ng, -np.inf)
+        self.sense = np.zeros(nu + ng, dtype=np.int32)
+        self.sense[nu:] = SOFT
+        self.lbw_u, self.ubw_u = ocp.lbw[self.u_index], ocp.ubw[self.u_index]
+        self.model = daqp.Model()
+        self._ready = False
+
+    def _setup(self, H, f, C):
+        self.model.setup(H, f, C, self.bu, self.bl, self.sense)
+        # Each soft row pays rho * violation in its own units (exact L1, as in the OCP) plus a
+        # vanishing quadratic term that a dual active-set method needs. (DAQP's global w_soft
+        # setting would weigh row-normalised violations instead, i.e. a different OCP.)
+        m = self.nu + self.ng
+        linear = np.full(m, self.ocp.settings.slack_penalty)
+        reciprocal_quadratic = np.full(m, 1.0 / SLACK_CURVATURE)
+        self.model.soft_weights(rho_l=reciprocal_quadratic, rho_u=reciprocal_quadratic, w_l=linear, w_u=linear)
+        self._ready = True
+
+    def solve(self, w_guess: np.ndarray, p: np.ndarray) -> Solution:
+        t0 = time.perf_counter()
+        H, f, C, g_hat, M, m = self._qp(w_guess, p)
+        nu, ng, ocp = self.nu, self.ng, self.ocp
+        H = H.reshape(nu, nu, order="F")
+        C = C.reshape(ng, nu, order="F")
+        u_bar = w_guess[self.u_index]
+        self.bl[:nu] = self.lbw_u - u_bar
+        self.bu[:nu] = self.ubw_u - u_bar
+        self.bl[nu:] = ocp.lbg - g_hat
+        self.bu[nu:] = ocp.ubg - g_hat
+        t1 = time.perf_counter()
+        if not self._ready:
+            self._setup(H, f, C)
+        else:
+            self.model.update(H=H, f=f, A=C, bupper=self.bu, blower=self.bl)
+        du, _, exitflag, info = self.model.solve()
+        t2 = time.perf_counter()
+        du = np.asarray(du)
+        ok = exitflag > 0 and bool(np.all(np.isfinite(du)))
+        if ok:
+            w = w_guess + M.reshape(-1, nu, order="F") @ du + m
+            row = C @ du
+            slack = np.maximum(0.0, np.maximum(row - self.bu[nu:], self.bl[nu:] - row))
+        else:
+            w, slack = w_guess, np.zeros(ng)
+        return Solution(w, slack, ok, f"daqp exit flag {exitflag}", (t1 - t0) * 1e3, (t2 - t1) * 1e3,
+                        int(info.get("iterations", 1)))
