@@ -20,10 +20,11 @@ class BackendInfo:
     package: str  # the distribution it needs
     extra: str | None  # pip extra of swmrctl that installs it (None: always installed)
     description: str
+    imports: str | None = None  # the module the package provides, when its name differs
 
     def installed(self) -> bool:
         try:
-            importlib.import_module(self.package.replace("-", "_"))
+            importlib.import_module(self.imports or self.package.replace("-", "_"))
         except Exception:
             return False
         return True
@@ -41,6 +42,23 @@ BACKENDS: dict[str, BackendInfo] = {
         BackendInfo(
             "clarabel-rti", "RTI", "clarabel_rti", "ClarabelRti", "clarabel", None,
             "real-time iteration: one Gauss-Newton QP per step, sparse, Clarabel interior point",
+        ),
+        BackendInfo(
+            "daqp-rti", "RTI", "daqp_rti", "DaqpRti", "daqp", None,
+            "real-time iteration: the Gauss-Newton QP condensed to the inputs, dense, DAQP active set",
+        ),
+        BackendInfo(
+            "casadi-ipopt", "NLP", "casadi_ipopt", "CasadiIpopt", "casadi", None,
+            "full NLP to convergence every step: IPOPT through CasADi, exact Hessian, warm-started",
+        ),
+        BackendInfo(
+            "cvxpy-sqp", "SQP", "cvxpy_sqp", "CvxpySqp", "cvxpy", "cvxpy",
+            "Gauss-Newton SQP to convergence, each QP one parametrised cvxpy problem solved by Clarabel",
+        ),
+        BackendInfo(
+            "acados-rti", "RTI", "acados_rti", "AcadosRti", "comma-deps-acados", "acados",
+            "the paper's solver: acados SQP_RTI with HPIPM, generated C code compiled once per OCP and cached",
+            imports="acados",
         ),
     ]
 }

@@ -22,8 +22,10 @@ app = typer.Typer(
 
 def _fail(message: str, code: int) -> None:
     from rich.console import Console
+    from rich.markup import escape
 
-    Console(stderr=True).print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
+    # Escaped: a message's own brackets (pip install 'swmrctl[mpo700]') are text, not markup.
+    Console(stderr=True).print(f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True)
     raise typer.Exit(code)
 
 
@@ -38,21 +40,26 @@ def track(
     target: str = typer.Option("sim", help="What to drive: `sim` (wheel-level kinematic simulator) or `mpo700`."),
     out: Optional[Path] = typer.Option(None, help="Run folder to write (default: a new folder under runs/)."),
     report: bool = typer.Option(False, "--report", help="Write the figures and error table into OUT/report afterwards."),
-    steer_lag: float = typer.Option(0.0, help="sim: time constant of the steering drives [s] (0: ideal)."),
-    drive_lag: float = typer.Option(0.0, help="sim: time constant of the driving motors [s] (0: ideal)."),
+    steer_lag: float = typer.Option(0.0, help="sim: time constant of the steering drives in s (0: ideal)."),
+    drive_lag: float = typer.Option(0.0, help="sim: time constant of the driving motors in s (0: ideal)."),
     latency: int = typer.Option(0, help="sim: command latency in control periods."),
-    noise_position: float = typer.Option(0.0, help="sim: std. dev. of measured x, y [m]."),
-    noise_heading: float = typer.Option(0.0, help="sim: std. dev. of measured heading [rad]."),
-    noise_steering: float = typer.Option(0.0, help="sim: std. dev. of measured steering angles [rad]."),
+    noise_position: float = typer.Option(0.0, help="sim: std. dev. of measured x, y (m)."),
+    noise_heading: float = typer.Option(0.0, help="sim: std. dev. of measured heading (rad)."),
+    noise_steering: float = typer.Option(0.0, help="sim: std. dev. of measured steering angles (rad)."),
     seed: int = typer.Option(0, help="sim: seed of the measurement noise."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar and no table; the run folder is still written."),
+    noise_drive: float = typer.Option(0.0, help="sim: std. dev. of measured driving velocities (m/s)."),
+    namespace: Optional[str] = typer.Option(None, help="mpo700: ROS namespace of the robot's nodes (default: the robot file's)."),
+    domain_id: Optional[int] = typer.Option(None, help="mpo700: ROS 2 / DDS domain id (default: $ROS_DOMAIN_ID, else 0)."),
+    dry_run: bool = typer.Option(False, "--dry-run", help="mpo700: read the joint states, print the first command, send nothing."),
 ) -> None:
     """Track a trajectory with FSM + NMPC and write the run folder (summary.json, log.csv)."""
     from .app import TrackOptions, track_command
 
     track_command(
         TrackOptions(robot, trajectory, solver, target, out, report, steer_lag, drive_lag, latency,
-                     noise_position, noise_heading, noise_steering, seed, quiet),
+                     noise_position, noise_heading, noise_steering, seed, quiet, noise_drive=noise_drive,
+                     namespace=namespace, domain_id=domain_id, dry_run=dry_run),
         fail=_fail,
     )
 
@@ -61,6 +68,7 @@ def track(
 def solvers_command() -> None:
     """List the NMPC backends, their kind, whether each is installed, and the extra that installs it."""
     from rich.console import Console
+    from rich.markup import escape
     from rich.table import Table
 
     import solvers as registry
@@ -72,9 +80,35 @@ def solvers_command() -> None:
         ok = info.installed()
         table.add_row(
             info.name, info.kind, "yes" if ok else "no", (info.version() or "-") if ok else "-",
-            f"pip install 'swmrctl[{info.extra}]'" if info.extra else "(always)", info.description,
+            escape(f"pip install 'swmrctl[{info.extra}]'") if info.extra else "(always)", info.description,
         )
-    Console().print(table)
+    Console(width=max(120, Console().width)).print(table)
+
+
+@app.command("compare")
+def compare_command(
+    solvers: str = typer.Option("all", help="Backends, comma-separated, or `all` (every installed one)."),
+    trajectory: str = typer.Option("quick-slalom", help="Trajectory file or shipped name."),
+    robot: str = typer.Option("mpo700", help="Robot file or shipped name."),
+    out: Path = typer.Option(..., help="Folder for one run folder per backend, comparison.md / .csv and the report."),
+    report: bool = typer.Option(True, "--report/--no-report", help="Also write the figures of all backends, overlaid."),
+) -> None:
+    """Run one scenario with each backend on the simulator; write comparison.md and comparison.csv."""
+    import solvers as registry
+
+    from .compare import compare, resolve_solvers
+    from .config import ConfigError
+
+    try:
+        table = compare(resolve_solvers(solvers), robot, trajectory, out)
+    except (ConfigError, registry.BackendUnavailable) as exc:
+        _fail(str(exc), 2)
+    typer.echo(table.read_text())
+    if report:
+        from .report import make_report
+
+        runs = sorted(p.parent for p in out.glob("*/summary.json"))
+        typer.echo(f"report written to {make_report(runs, out=out / 'report', overlay=True)}")
 
 
 @app.command("report")

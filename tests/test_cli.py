@@ -127,8 +127,10 @@ def test_help_documents_every_option():
     result = invoke("track", "--help")
     assert result.exit_code == 0
     for option in ["--robot", "--trajectory", "--solver", "--target", "--out", "--report", "--steer-lag",
-                   "--drive-lag", "--latency", "--noise-position", "--noise-heading", "--noise-steering", "--seed"]:
+                   "--drive-lag", "--latency", "--noise-position", "--noise-heading", "--noise-steering", "--seed",
+                   "--noise-drive", "--namespace", "--domain-id", "--dry-run"]:
         assert option in result.output
+    assert "(rad)" in result.output and "(m)" in result.output  # units are shown, not eaten as markup
     for command in ["track", "solvers", "report", "bench"]:
         assert command in invoke("--help").output
 
