@@ -65,18 +65,30 @@ BACKENDS: dict[str, BackendInfo] = {
 
 DEFAULT = "clarabel-rti"
 
+# `auto` picks the condensed backend up to this horizon and the sparse one beyond: condensing makes
+# the QP dense in 3N inputs, whose cost grows faster with N than the sparse QP's (`swmrctl bench --scaling`).
+AUTO = "auto"
+AUTO_CONDENSED_MAX_HORIZON = 20
+
+
+def auto_choice(horizon: int) -> str:
+    return "daqp-rti" if horizon <= AUTO_CONDENSED_MAX_HORIZON else "clarabel-rti"
+
 
 class BackendUnavailable(Exception):
     """Unknown backend, or its package is not installed (the message says which extra to install)."""
 
 
 def names() -> list[str]:
-    return list(BACKENDS)
+    return [*BACKENDS, AUTO]
 
 
-def get(name: str) -> BackendInfo:
+def get(name: str, horizon: int | None = None) -> BackendInfo:
+    """The backend `name` (for `auto`, the one it picks for `horizon`, default 5), checked installed."""
+    if name == AUTO:
+        name = auto_choice(5 if horizon is None else horizon)
     if name not in BACKENDS:
-        raise BackendUnavailable(f"unknown solver '{name}'; available: {', '.join(BACKENDS)}")
+        raise BackendUnavailable(f"unknown solver '{name}'; available: {', '.join(names())}")
     info = BACKENDS[name]
     if not info.installed():
         hint = f"pip install 'swmrctl[{info.extra}]'" if info.extra else f"pip install {info.package}"
@@ -86,6 +98,6 @@ def get(name: str) -> BackendInfo:
 
 def create(name: str, ocp):
     """Instantiate backend `name` on the OCP."""
-    info = get(name)
+    info = get(name, ocp.N)
     module = importlib.import_module(f"solvers.{info.module}")
     return getattr(module, info.cls)(ocp)

@@ -113,7 +113,10 @@ def execute(scenario: Scenario, target, solver: str, target_name: str, progress=
     tr = scenario.tracker
     max_duration = scenario.reference.duration + tr.ctl.overrun + 60.0
     log = run_loop(tr, target, max_duration, on_step=progress, realtime=target.realtime)
-    meta = {"robot": scenario.robot.name, "trajectory": scenario.trajectory.name, "solver": solver, "target": target_name}
+    used = scenario.controller.backend.name  # what `auto` picked, or the backend asked for
+    meta = {"robot": scenario.robot.name, "trajectory": scenario.trajectory.name, "solver": used, "target": target_name}
+    if used != solver:
+        meta["solver_requested"] = solver
     return log, summarize(log, tr, meta)
 
 

@@ -53,7 +53,8 @@ def measure(robot: str, trajectory: str, solver: str) -> dict:
             "violations": summary["bounds"]["violations"], "e_p_avg": summary["tracking"]["e_p_avg"]}
 
 
-def bench(robot: str, trajectory: str, solvers: list[str], fail: Callable[[str, int], None]) -> list[dict]:
+def bench(robot: str, trajectory: str, solvers: list[str] | None, fail: Callable[[str, int], None]) -> list[dict]:
+    """Every backend (default: every installed one) on one scenario, one after the other in this process."""
     from rich.console import Console
     from rich.table import Table
 
@@ -62,6 +63,8 @@ def bench(robot: str, trajectory: str, solvers: list[str], fail: Callable[[str, 
     from .config import ConfigError
 
     console = Console(width=max(120, Console().width))
+    if not solvers:
+        solvers = [name for name, info in registry.BACKENDS.items() if info.installed()]
     results = []
     for name in solvers:
         try:
@@ -74,12 +77,74 @@ def bench(robot: str, trajectory: str, solvers: list[str], fail: Callable[[str, 
     table.add_column("backend")
     for col in ("step", "stg", "linearise", "solve", "rest", "all steps"):
         table.add_column(col, justify="right")
-    table.add_column("build [s]", justify="right")
+    table.add_column("step vs acados-rti", justify="right")
+    table.add_column("build \\[s]", justify="right")
+    yardstick = next((r["stats"]["step"] for r in results if r["solver"] == "acados-rti"), None)
     for r in results:
         s = r["stats"]
+        ratio = "-" if yardstick is None else f"{s['step'][0] / yardstick[0]:.2f} / {s['step'][1] / yardstick[1]:.2f}"
         table.add_row(r["solver"], *[f"{s[k][0]:.3f} / {s[k][1]:.3f}" for k in ("step", "stg", "linearise", "solve",
                                                                             "rest", "all steps")],
-                      f"{r['build_s']:.2f}")
+                      ratio, f"{r['build_s']:.2f}")
     console.print(table)
     console.print(f"machine: {_machine()}; {results[0]['steps'] if results else 0} Moving steps per backend")
+    return results
+
+
+def _robot_file(folder, wheels: int, horizon: int):
+    """A robot file with `wheels` wheels on a circle (the MPO-700's 4 on its rectangle) and horizon N."""
+    import yaml
+
+    from .config import load_robot
+
+    base = load_robot("mpo700")
+    if wheels == 4:
+        positions = base.positions.tolist()
+    else:
+        angles = np.linspace(0.0, 2 * np.pi, wheels, endpoint=False) - np.pi / wheels
+        positions = (0.3 * np.column_stack([np.cos(angles), np.sin(angles)])).tolist()
+    data = {
+        "name": f"bench-{wheels}w-N{horizon}",
+        "wheels": [{"x": x, "y": y} for x, y in positions],
+        "caster_offset": base.caster_offset,
+        "wheel_radius": base.wheel_radius,
+        "limits": {k: list(getattr(base.limits, k)) for k in ("drive_velocity", "drive_acceleration", "steer_velocity")},
+        "nmpc": {"horizon": horizon, "dt": base.nmpc.dt},
+    }
+    path = folder / f"{data['name']}.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def scaling(horizons=(5, 10, 20, 40), wheel_counts=(2, 3, 4, 6), solvers=("daqp-rti", "clarabel-rti"),
+            trajectory: str = "quick-slalom") -> list[dict]:
+    """Step time of the condensed and the sparse RTI backend against horizon N and number of wheels."""
+    import tempfile
+    from pathlib import Path
+
+    from rich.console import Console
+    from rich.table import Table
+
+    console = Console(width=max(120, Console().width))
+    cases = [(4, N) for N in horizons] + [(n, 5) for n in wheel_counts if n != 4]
+    results = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for wheels, N in cases:
+            robot = str(_robot_file(Path(tmp), wheels, N))
+            for name in solvers:
+                with console.status(f"{wheels} wheels, N = {N}, {name} ..."):
+                    r = measure(robot, trajectory, name)
+                results.append({"wheels": wheels, "N": N, **r})
+    table = Table(title=f"scaling on {trajectory}: Moving step \\[ms] p50 / p99 (and the solve alone), build \\[s]")
+    for col in ("wheels", "N", *solvers):
+        table.add_column(col, justify="right")
+    for wheels, N in cases:
+        row = [str(wheels), str(N)]
+        for name in solvers:
+            r = next(x for x in results if x["wheels"] == wheels and x["N"] == N and x["solver"] == name)
+            s = r["stats"]
+            row.append(f"{s['step'][0]:.3f} / {s['step'][1]:.3f} ({s['solve'][0]:.3f}), build {r['build_s']:.1f}")
+        table.add_row(*row)
+    console.print(table)
+    console.print(f"machine: {_machine()}")
     return results

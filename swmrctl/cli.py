@@ -36,7 +36,7 @@ def track(
         "quick-slalom", help="Trajectory file (YAML path) or a shipped name: quick-slalom, slalom, circle-tangent, "
         "circle-inward, lemniscate, line."
     ),
-    solver: str = typer.Option("clarabel-rti", help="NMPC backend (see `swmrctl solvers`)."),
+    solver: str = typer.Option("clarabel-rti", help="NMPC backend (see `swmrctl solvers`; `auto` picks the fastest for the horizon)."),
     target: str = typer.Option("sim", help="What to drive: `sim` (wheel-level kinematic simulator) or `mpo700`."),
     out: Optional[Path] = typer.Option(None, help="Run folder to write (default: a new folder under runs/)."),
     report: bool = typer.Option(False, "--report", help="Write the figures and error table into OUT/report afterwards."),
@@ -82,6 +82,8 @@ def solvers_command() -> None:
             info.name, info.kind, "yes" if ok else "no", (info.version() or "-") if ok else "-",
             escape(f"pip install 'swmrctl[{info.extra}]'") if info.extra else "(always)", info.description,
         )
+    table.add_row(registry.AUTO, "RTI", "yes", "-", "(always)",
+                  f"daqp-rti up to horizon N = {registry.AUTO_CONDENSED_MAX_HORIZON}, clarabel-rti beyond")
     Console(width=max(120, Console().width)).print(table)
 
 
@@ -134,11 +136,15 @@ def report_command(
 def bench_command(
     robot: str = typer.Option("mpo700", help="Robot file or shipped name."),
     trajectory: str = typer.Option("quick-slalom", help="Trajectory file or shipped name."),
-    solver: list[str] = typer.Option(["clarabel-rti"], help="Backends to time (repeat the option for several)."),
+    solver: Optional[list[str]] = typer.Option(None, help="Backends to time (repeat the option; default: every installed one)."),
+    scaling: bool = typer.Option(False, "--scaling", help="Instead: condensed vs sparse RTI for N = 5..40 and 2..6 wheels."),
 ) -> None:
     """Time the control step (p50/p99) split into state trajectory generation, linearisation, QP and the rest."""
-    from .bench import bench
+    from .bench import bench, scaling as scaling_bench
 
+    if scaling:
+        scaling_bench(trajectory=trajectory)
+        return
     bench(robot, trajectory, solver, fail=_fail)
 
 

@@ -24,7 +24,7 @@ from hw.base import Measurement, WheelCommand
 from .controller import Controller
 from .model import wrap_angle
 from .odometry import integrate_pose
-from .trajectory import Reference
+from .trajectory import Reference, TabulatedReference
 
 
 class State(str, Enum):
@@ -60,7 +60,7 @@ class Tracker:
     def __init__(self, controller: Controller, reference: Reference):
         self.c = controller
         self.robot = controller.robot
-        self.ref = reference
+        self.ref = TabulatedReference(reference)  # sampled at the N+1 nodes every period: keep it cheap
         self.model = controller.model
         self.n = controller.model.n
         self.period = controller.period

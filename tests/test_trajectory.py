@@ -345,3 +345,18 @@ def test_shipped_trajectories_build(name):
     z, z_dot, _ = reference.sample(t)
     assert np.isfinite(z).all() and np.isfinite(z_dot).all()
     np.testing.assert_allclose(z_dot[[0, -1]], 0.0, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["circle-tangent", "circle-inward", "slalom", "quick-slalom", "lemniscate", "line"])
+def test_tabulated_reference_matches_the_analytic_one(name):
+    from swmrctl.config import load_trajectory
+    from swmrctl.trajectory import TabulatedReference, build_reference
+
+    exact = build_reference(load_trajectory(name))
+    table = TabulatedReference(exact)
+    t = np.linspace(-1.0, exact.duration + 1.0, 7919)
+    for got, want, tol in zip(table.sample(t), exact.sample(t), (1e-12, 1e-10, 1e-8)):
+        np.testing.assert_allclose(got, want, rtol=0, atol=tol)
+    np.testing.assert_allclose(table.sample(2.5)[0], exact.sample(2.5)[0], atol=1e-12)
+    np.testing.assert_array_equal(table.final_pose(), exact.final_pose())
+    np.testing.assert_array_equal(table.start_direction(), exact.start_direction())
