@@ -120,6 +120,18 @@ def execute(scenario: Scenario, target, solver: str, target_name: str, progress=
     return log, summarize(log, tr, meta)
 
 
+def save_run(scenario: Scenario, out: Path, log, summary: dict) -> None:
+    """The run folder, with copies of the robot and trajectory files (and of a samples CSV)."""
+    from .run import write_run_folder
+
+    extra = {}
+    samples = getattr(scenario.trajectory.path, "file", None)
+    if samples is not None:
+        extra[Path(samples).name] = Path(scenario.trajectory.source).parent / samples
+    write_run_folder(out, log, summary, Path(scenario.robot.source), Path(scenario.trajectory.source),
+                     scenario.robot.n, extra)
+
+
 def track_command(opts: TrackOptions, fail: Callable[[str, int], None]) -> None:
     from .config import ConfigError
 
@@ -158,7 +170,7 @@ def track_command(opts: TrackOptions, fail: Callable[[str, int], None]) -> None:
         finally:
             target.close()
         return
-    from .run import RunFailed, new_run_dir, write_run_folder
+    from .run import RunFailed, new_run_dir
 
     out = opts.out or new_run_dir(Path("runs"), scenario.robot.name, scenario.trajectory.name, opts.solver)
     try:
@@ -170,12 +182,7 @@ def track_command(opts: TrackOptions, fail: Callable[[str, int], None]) -> None:
         fail(str(exc), 1)
     finally:
         target.close()
-    extra = {}
-    samples = getattr(scenario.trajectory.path, "file", None)
-    if samples is not None:
-        extra[Path(samples).name] = Path(scenario.trajectory.source).parent / samples
-    write_run_folder(out, log, summary, Path(scenario.robot.source), Path(scenario.trajectory.source),
-                     scenario.robot.n, extra)
+    save_run(scenario, out, log, summary)
     if not opts.quiet:
         from .summary_table import print_summary
 

@@ -148,3 +148,38 @@ def scaling(horizons=(5, 10, 20, 40), wheel_counts=(2, 3, 4, 6), solvers=("daqp-
     console.print(table)
     console.print(f"machine: {_machine()}")
     return results
+
+
+_FIRST_STEP = """
+import time, sys
+t0 = time.perf_counter()
+from swmrctl.app import TrackOptions, build_scenario, make_target
+sc = build_scenario("mpo700", "quick-slalom", sys.argv[1])
+target = make_target("sim", sc, TrackOptions("mpo700", "quick-slalom", sys.argv[1], "sim", None, False))
+sc.tracker.step(target.measure())
+print(time.perf_counter() - t0)
+"""
+
+
+def startup(solvers=("daqp-rti", "clarabel-rti")) -> None:
+    """Seconds from a fresh interpreter to the first control step, with an empty and a warm cache."""
+    import subprocess
+    import sys
+    import tempfile
+
+    from rich.console import Console
+
+    console = Console()
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "swmrctl", "--help"], capture_output=True, check=True)
+    console.print(f"swmrctl --help: {time.perf_counter() - t0:.3f} s")
+    for name in solvers:
+        with tempfile.TemporaryDirectory() as cache:
+            env = {**os.environ, "SWMRCTL_CACHE_DIR": cache}
+            times = []
+            for _ in range(2):  # the first compiles into the empty cache, the second finds it
+                done = subprocess.run([sys.executable, "-c", _FIRST_STEP, name], env=env, capture_output=True,
+                                      text=True, check=True)
+                times.append(float(done.stdout.strip().splitlines()[-1]))
+        console.print(f"{name}: first control step after {times[0]:.2f} s on a new machine (compiling), "
+                      f"{times[1]:.2f} s with the cache")

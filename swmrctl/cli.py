@@ -138,12 +138,16 @@ def bench_command(
     trajectory: str = typer.Option("quick-slalom", help="Trajectory file or shipped name."),
     solver: Optional[list[str]] = typer.Option(None, help="Backends to time (repeat the option; default: every installed one)."),
     scaling: bool = typer.Option(False, "--scaling", help="Instead: condensed vs sparse RTI for N = 5..40 and 2..6 wheels."),
+    startup: bool = typer.Option(False, "--startup", help="Instead: time to the first control step, new machine and cached."),
 ) -> None:
     """Time the control step (p50/p99) split into state trajectory generation, linearisation, QP and the rest."""
-    from .bench import bench, scaling as scaling_bench
+    from .bench import bench, scaling as scaling_bench, startup as startup_bench
 
     if scaling:
         scaling_bench(trajectory=trajectory)
+        return
+    if startup:
+        startup_bench()
         return
     bench(robot, trajectory, solver, fail=_fail)
 

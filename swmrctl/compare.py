@@ -47,8 +47,8 @@ def resolve_solvers(spec: str) -> list[str]:
 
 def _run_one(robot: str, trajectory: str, solver: str, folder: Path) -> tuple[dict | None, str]:
     """Track once with `solver` into `folder`; (summary, '') or (None, why the run failed)."""
-    from .app import TrackOptions, build_scenario, execute, make_target
-    from .run import RunFailed, write_run_folder
+    from .app import TrackOptions, build_scenario, execute, make_target, save_run
+    from .run import RunFailed
 
     try:
         scenario = build_scenario(robot, trajectory, solver)
@@ -61,12 +61,7 @@ def _run_one(robot: str, trajectory: str, solver: str, folder: Path) -> tuple[di
         return None, str(exc)
     finally:
         target.close()
-    extra = {}
-    samples = getattr(scenario.trajectory.path, "file", None)
-    if samples is not None:
-        extra[Path(samples).name] = Path(scenario.trajectory.source).parent / samples
-    write_run_folder(folder, log, summary, Path(scenario.robot.source), Path(scenario.trajectory.source),
-                     scenario.robot.n, extra)
+    save_run(scenario, folder, log, summary)
     return summary, ""
 
 

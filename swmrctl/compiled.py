@@ -12,6 +12,7 @@ import hashlib
 import os
 import shutil
 import subprocess
+import sys
 import tempfile
 import warnings
 from pathlib import Path
@@ -41,8 +42,19 @@ def _load(library: Path, name: str) -> ca.Function:
     return ca.external(name, str(library))
 
 
-def compile_function(fn: ca.Function, flags: tuple[str, ...] = ("-O2",)) -> ca.Function:
+# gcc's time grows faster than linearly with the size of one generated function: measured on the
+# condensed QP, -O1 runs as fast as -O2 and compiles in 2/3 of the time, and beyond ~40k
+# instructions (horizons N >= 10) -O0 keeps the first build to seconds instead of minutes.
+LARGE_FUNCTION = 40_000
+
+
+def optimisation_flags(fn: ca.Function) -> tuple[str, ...]:
+    return ("-O1",) if fn.n_instructions() <= LARGE_FUNCTION else ("-O0",)
+
+
+def compile_function(fn: ca.Function, flags: tuple[str, ...] | None = None) -> ca.Function:
     """Return a compiled equivalent of fn (or fn itself when no compiler is available)."""
+    flags = optimisation_flags(fn) if flags is None else flags
     cc = compiler()
     if cc is None:
         global _warned_no_compiler
@@ -70,6 +82,9 @@ def compile_function(fn: ca.Function, flags: tuple[str, ...] = ("-O2",)) -> ca.F
                 return _load(library, name)
             except Exception:  # corrupt or truncated entry: rebuild it
                 library.unlink(missing_ok=True)
+        if fn.n_instructions() > LARGE_FUNCTION:  # minutes for long horizons: say what is happening
+            print(f"swmrctl: compiling {name} ({fn.n_instructions()} operations) once into {cache_dir()} ...",
+                  file=sys.stderr, flush=True)
         fd, partial = tempfile.mkstemp(prefix=f"{name}-", suffix=".so.part", dir=cache_dir())
         os.close(fd)
         cmd = [cc, *flags, "-fPIC", "-shared", "-o", partial, str(Path(tmp, source_name)), "-lm"]
@@ -100,8 +115,9 @@ class BufferedFunction:
             self._buffer.set_res(i, memoryview(arr))
 
     def __call__(self, *args) -> list[np.ndarray]:
+        """Arguments are flat arrays (or scalars) of each input's nonzeros, column-major."""
         for dst, src in zip(self.inputs, args):
-            dst[:] = np.ravel(src, order="F")
+            dst[:] = src
         self._eval()
         return self.outputs
 

@@ -50,11 +50,16 @@ class Nmpc:
         self.signs = np.asarray(signs, dtype=float)
         self._plan = None
 
-    def _shifted(self, states: np.ndarray, inputs: np.ndarray, fraction: float):
-        """Plan moved forward in time by fraction * dt, by linear interpolation between nodes."""
-        nxt_x = np.vstack([states[1:], 2 * states[-1] - states[-2]])
-        nxt_u = np.vstack([inputs[1:], inputs[-1:]])
-        return states + fraction * (nxt_x - states), inputs + fraction * (nxt_u - inputs)
+    @staticmethod
+    def _shifted(states: np.ndarray, inputs: np.ndarray, fraction: float):
+        """Plan moved forward in time by fraction * dt, by linear interpolation between nodes
+        (the last state extrapolated, the last input held)."""
+        x = states.copy()
+        x[:-1] += fraction * (states[1:] - states[:-1])
+        x[-1] += fraction * (states[-1] - states[-2])
+        u = inputs.copy()
+        u[:-1] += fraction * (inputs[1:] - inputs[:-1])
+        return x, u
 
     def plan_input(self) -> np.ndarray | None:
         """The last plan's input at the current time, or None when it has run out."""

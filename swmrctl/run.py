@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import gc
 import json
 import math
 import shutil
@@ -82,6 +83,10 @@ def run_loop(
     period = tracker.period
     beta = None
     next_step = time.perf_counter()  # realtime: when the next step is due
+    # The cyclic garbage collector would pause random control steps (the loop makes no cycles).
+    gc_was_enabled = gc.isenabled()
+    gc.collect()
+    gc.disable()
     try:
         while True:
             meas = target.measure()
@@ -118,6 +123,9 @@ def run_loop(
         if isinstance(exc, KeyboardInterrupt):
             raise RunFailed("interrupted; the robot was brought to rest") from exc
         raise RunFailed(f"{type(exc).__name__} during the run: {exc}; the robot was brought to rest") from exc
+    finally:
+        if gc_was_enabled:
+            gc.enable()
 
 
 def _percentile(values, q) -> float:

@@ -152,3 +152,18 @@ def test_report_after_track(tmp_path):
     assert invoke("track", "--robot", "duo2", "--trajectory", "line", "--out", str(out), "-q", "--report").exit_code == 0
     assert (out / "report" / "wheel_velocities.png").is_file()
     assert (out / "report" / "table2.md").is_file()
+
+
+def test_compare_writes_one_table_and_an_overlaid_report(tmp_path):
+    out = tmp_path / "cmp"
+    result = invoke("compare", "--solvers", "clarabel-rti,daqp-rti", "--robot", "duo2", "--trajectory", "line",
+                    "--out", str(out))
+    assert result.exit_code == 0, result.output
+    rows = list(csv.DictReader(open(out / "comparison.csv")))
+    assert [r["solver"] for r in rows] == ["clarabel-rti", "daqp-rti"]
+    assert (out / "report" / "path.png").is_file() and (out / "report" / "table2.md").is_file()
+
+
+def test_compare_unknown_solver_exits_2():
+    result = invoke("compare", "--solvers", "clarabel-rti,nope", "--out", "/tmp/never-written")
+    assert result.exit_code == 2 and "nope" in result.output

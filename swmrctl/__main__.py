@@ -1,0 +1,5 @@
+"""`python -m swmrctl` is `swmrctl`."""
+
+from .cli import main
+
+main()
