@@ -47,15 +47,16 @@ class RunLog:
 
 def clamp_command(cmd: WheelCommand, u: np.ndarray, limits) -> tuple[WheelCommand, bool]:
     """Clip every wheel command to the hardware limits; report whether that changed anything."""
-    rate = np.clip(cmd.steer_rate, *limits.steer_velocity)
-    drive = np.clip(cmd.drive_velocity, *limits.drive_velocity)
+    lo_w, hi_w = limits.steer_velocity
+    lo_v, hi_v = limits.drive_velocity
     lo_a, hi_a = limits.drive_acceleration
-    over = max(
-        float(np.max(np.abs(rate - cmd.steer_rate))),
-        float(np.max(np.abs(drive - cmd.drive_velocity))),
-        max(0.0, lo_a - float(u[0]), float(u[0]) - hi_a),
-    )
-    return WheelCommand(cmd.beta.copy(), rate, drive), over > VIOLATION_TOLERANCE
+    rates, drives, a = cmd.steer_rate, cmd.drive_velocity, float(u[0])
+    tol = VIOLATION_TOLERANCE
+    violated = (rates.min() < lo_w - tol or rates.max() > hi_w + tol or drives.min() < lo_v - tol
+                or drives.max() > hi_v + tol or a < lo_a - tol or a > hi_a + tol)
+    sent = WheelCommand(cmd.beta.copy(), np.minimum(np.maximum(rates, lo_w), hi_w),
+                        np.minimum(np.maximum(drives, lo_v), hi_v))
+    return sent, bool(violated)
 
 
 def _icr_world(tracker: Tracker, info: StepInfo, beta: np.ndarray) -> np.ndarray | None:
