@@ -110,14 +110,6 @@ class SwmrModel:
         speeds = [chi[4]] + [s[i] * ca.sqrt(N[i] ** 2 + D[i] ** 2) for i in range(1, self.n)]
         return ca.vertcat(*speeds)
 
-    def steering_rates(self, chi, u, s):
-        """omega_i: total time derivative of beta_i(chi) along f(chi, u) (it depends on u)."""
-        return self.wheel_quantities(chi, u, s)[1]
-
-    def drive_velocities(self, chi, u, s):
-        """v_iW = v_iS + d (omega + omega_i): wheel centre speed with the caster offset (NOTES.md)."""
-        return self.wheel_quantities(chi, u, s)[3]
-
     def output(self, chi, s):
         """Tracked output y(chi) = (x, y, theta, beta_1..beta_n, v_1S, omega), size n + 5 (NOTES.md 4)."""
         return ca.vertcat(chi[0], chi[1], chi[2], self.steering_angles(chi, s), chi[4], chi[5])
@@ -136,10 +128,6 @@ class SwmrModel:
         return ca.vertcat(*rows)
 
     # ------------------------------------------------------------------ compiled numeric functions
-    @cached_property
-    def f(self) -> ca.Function:
-        return ca.Function("f", [self.chi, self.u], [self.dynamics(self.chi, self.u)], ["chi", "u"], ["chi_dot"])
-
     @cached_property
     def decoupling(self) -> ca.Function:
         """m(chi), H(chi) of eq. (7): z_ddot = m + H u, derived as d/dt of the pose part of f."""

@@ -52,10 +52,6 @@ class StepInfo:
     events: list[str] = field(default_factory=list)
 
 
-class TrackingAborted(RuntimeError):
-    """The tracker cannot go on (it has already asked the robot to stop)."""
-
-
 class Tracker:
     def __init__(self, controller: Controller, reference: Reference):
         self.c = controller

@@ -8,6 +8,10 @@ from __future__ import annotations
 import csv
 import itertools
 import json
+import os
+import shutil
+
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -109,6 +113,10 @@ def comparison(request, tmp_path_factory):
     out = tmp_path_factory.mktemp(request.param)
     names = installed()
     compare(names, "mpo700", request.param, out)
+    tables = os.environ.get("SWMRCTL_COMPARISON_TABLES")  # .ci/run prints them after the tests
+    if tables:
+        Path(tables).mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(out / "comparison.md", Path(tables) / f"{request.param}.md")
     return out, {name: json.loads((out / name / "summary.json").read_text()) for name in names}
 
 
