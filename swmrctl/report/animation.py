@@ -11,7 +11,7 @@ from rich.progress import Progress
 
 from .figures import (
     REFERENCE_COLOUR, REFERENCE_ZORDER, SINGLE_RUN_COLOUR, STATE_COLOURS, figure_title, new_figure, plane_limits,
-    snapshot, wheel_colour,
+    setup_plane, snapshot, wheel_colour,
 )
 from .run import Run
 
@@ -32,12 +32,7 @@ def write_animation(run: Run, path: Path, progress: Progress) -> Path:
     # A fixed layout: a layout engine would be re-solved (one more full draw) for every frame.
     figure = new_figure(layout=None, figsize=(6.4, float(np.clip(5.5 / aspect, 2.5, 5.5)) + 1.0))
     ax = figure.add_axes((0.11, 0.1, 0.86, 0.8))
-    ax.set_xlim(*xlim)
-    ax.set_ylim(*ylim)
-    ax.set_aspect("equal", adjustable="box")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.grid(alpha=0.3)
+    setup_plane(ax, xlim, ylim)
     figure.suptitle(figure_title("Tracking", [run]), fontsize="small")
 
     ax.plot(run.columns["x_ref"], run.columns["y_ref"], color=REFERENCE_COLOUR, linestyle="--", linewidth=1.2,

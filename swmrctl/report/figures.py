@@ -282,6 +282,16 @@ def draw_snapshot(ax: Axes, run: Run, index: int, outline_colour, icr_colour) ->
         ax.plot(*shot.icr, marker="x", markersize=6, color=icr_colour, linestyle="none", gid="icr")
 
 
+def setup_plane(ax, xlim, ylim) -> None:
+    """Axes of the plane: equal aspect, metres, light grid."""
+    ax.set_xlim(*xlim)
+    ax.set_ylim(*ylim)
+    ax.set_aspect("equal", adjustable="box")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.grid(alpha=0.3)
+
+
 def plane_limits(runs: list[Run]) -> tuple[tuple[float, float], tuple[float, float]]:
     """(x, y) limits around the actual and reference paths plus the robot's reach; far ICRs are clipped, not
     followed, so a near-straight motion does not shrink the robot to a dot."""
@@ -325,12 +335,7 @@ def path_figure(runs: list[Run]) -> Figure:
         for index in snapshot_indices(run, PLANE_SNAPSHOTS if not overlay else PLANE_SNAPSHOTS // 2 + 1):
             draw_snapshot(ax, run, index, outline_colour=colour, icr_colour=colour if overlay else "black")
 
-    ax.set_xlim(*xlim)
-    ax.set_ylim(*ylim)
-    ax.set_aspect("equal", adjustable="box")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.grid(alpha=0.3)
+    setup_plane(ax, xlim, ylim)
     figure.suptitle(figure_title("Path in the plane", runs))
 
     n_wheels = max(run.n_wheels for run in runs)
