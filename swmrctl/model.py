@@ -33,12 +33,6 @@ def _sx_wrap(angle):
     return ca.atan2(ca.sin(angle), ca.cos(angle))
 
 
-def _sx_angle_difference(y, x, reference):
-    """wrap(atan2(y, x) - reference) without evaluating atan2 twice (rotate (x, y) by -reference)."""
-    c, s = ca.cos(reference), ca.sin(reference)
-    return ca.atan2(y * c - x * s, x * c + y * s)
-
-
 @dataclass(frozen=True)
 class Geometry:
     """Where the steering joints are (body frame, metres) and the caster offset d."""
@@ -114,18 +108,31 @@ class SwmrModel:
         """Tracked output y(chi) = (x, y, theta, beta_1..beta_n, v_1S, omega), size n + 5 (NOTES.md 4)."""
         return ca.vertcat(chi[0], chi[1], chi[2], self.steering_angles(chi, s), chi[4], chi[5])
 
-    def output_residual(self, chi, s, y_ref):
-        """y(chi) - y_ref with every angle (theta, beta_i) wrapped to (-pi, pi]."""
+    def output_residual(self, chi, s, y_ref, reference_speeds):
+        """Residual of y(chi) against y_ref, the steering rows measured across each wheel's axis.
+
+        Pose, v_1S and omega rows are plain differences (theta wrapped to (-pi, pi]). The row of
+        wheel i is s_i * (N_i cos beta_ref_i - D_i sin beta_ref_i) / sqrt(|p_dot_ref_i|^2 + s0^2):
+        the velocity of S_i across the reference wheel's rolling direction, divided by the speed the
+        reference gives that joint (`reference_speeds`: the OCP passes sqrt(|p_dot_ref_i|^2 + s0^2),
+        s0 a small floor, so that the row fades out where the reference comes to rest). It equals
+        sin(beta_i - beta_ref_i) * |p_dot_iS| / sqrt(|p_dot_ref_i|^2 + s0^2), i.e. the angle error
+        wherever the joint moves at its reference speed (well above s0), and unlike atan2 it is
+        smooth in chi everywhere: its Jacobian does not grow as 1/|p_dot_iS| where a joint comes to
+        rest, and it does not care whether the reference turns a wheel round (beta_ref + pi: that
+        reversal is priced by the v_1S row and forbidden by the sign constraints).
+        """
         D, N = self.joint_velocity_body(chi)
-        rows = [
+        beta_ref = y_ref[3:3 + self.n]
+        lateral = s * (N * ca.cos(beta_ref) - D * ca.sin(beta_ref)) / reference_speeds
+        return ca.vertcat(
             chi[0] - y_ref[0],
             chi[1] - y_ref[1],
             _sx_wrap(chi[2] - y_ref[2]),
-            _sx_wrap(chi[3] - y_ref[3]),
-        ]
-        rows += [_sx_angle_difference(s[i] * N[i], s[i] * D[i], y_ref[3 + i]) for i in range(1, self.n)]
-        rows += [chi[4] - y_ref[self.n + 3], chi[5] - y_ref[self.n + 4]]
-        return ca.vertcat(*rows)
+            lateral,
+            chi[4] - y_ref[self.n + 3],
+            chi[5] - y_ref[self.n + 4],
+        )
 
     # ------------------------------------------------------------------ compiled numeric functions
     @cached_property

@@ -9,8 +9,9 @@ parameters p = (chi_k, y_ref_0..y_ref_N, u_ref_0..u_ref_{N-1}, s_1..s_n):
          lbg - sigma <= g(w, p) <= ubg + sigma,  sigma >= 0   wheel bounds and sign constraints (8), softened
          lbw <= w <= ubw                              a and omega_1 (plain boxes, kept hard)
 
-R stacks the weighted tracked output y(chi) - y_ref (size n+5, wrapped angle residuals) at every
-node and u - u_ref at every stage. The L1 penalty rho * sum(sigma) is exact: when the hard problem
+R stacks the weighted residual of the tracked output y(chi) against y_ref (size n+5; the steering
+rows measured across each wheel's reference axis, see SwmrModel.output_residual) at every node and
+u - u_ref at every stage. The L1 penalty rho * sum(sigma) is exact: when the hard problem
 is feasible and rho exceeds the multipliers, the soft problem has the same solution; when it is
 not, every QP stays feasible.
 """
@@ -87,8 +88,11 @@ class OCP:
 
         sqrt_wy = ca.DM(np.sqrt(np.asarray(st.w_state, dtype=float)))
         sqrt_wu = ca.DM(np.sqrt(np.asarray(st.w_input, dtype=float)))
-        residual = [sqrt_wy * self._angle_fade(Yref[:, j]) * m.output_residual(X[:, j], s, Yref[:, j])
-                    for j in range(N + 1)]
+        s0 = 2.0 * st.sign_epsilon  # below this reference joint speed a steering row fades out
+        residual = [
+            sqrt_wy * m.output_residual(X[:, j], s, Yref[:, j], ca.sqrt(self._reference_joint_speeds(Yref[:, j]) ** 2 + s0**2))
+            for j in range(N + 1)
+        ]
         residual += [sqrt_wu * (U[:, j] - Uref[:, j]) for j in range(N)]
         self.residual = ca.vertcat(*residual)
 
@@ -116,20 +120,6 @@ class OCP:
         eps = self.settings.sign_epsilon
         speed = self._reference_joint_speeds(y_ref)
         return eps * speed / (speed + eps)
-
-    def _angle_fade(self, y_ref):
-        """Per-row factor on the output residual: 1, except for the steering angles.
-
-        A steering angle reference comes from a coordinating function, which is undefined where its
-        joint is at rest; near the end of a reference (or wherever it slows down) those references
-        swing wildly. Each beta_i residual is therefore weighed by q / (q + s0^2), q the squared
-        speed of S_i in the reference, s0 = 2 * sign_epsilon: it is ~1 while the joint moves and
-        fades out as the reference comes to rest.
-        """
-        q = self._reference_joint_speeds(y_ref) ** 2
-        s0 = 2.0 * self.settings.sign_epsilon
-        fade = ca.sqrt(q / (q + s0**2))
-        return ca.vertcat(1, 1, 1, fade, 1, 1)
 
     # ------------------------------------------------------------------ constraints
     def _build_inequalities(self, X, U, s, Yref):

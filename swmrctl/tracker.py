@@ -285,12 +285,14 @@ class Tracker:
         self.state = State.STOPPING
         self.held_beta = meas.beta.copy()
         self.kappa = u_kappa(self.v, self.omega)
-        return self._stopping(meas, events)
+        # At least one Stopping step, even when the NMPC has already brought the base almost to rest:
+        # the exit condition is checked from the next step on.
+        return self._stopping(meas, events, may_finish=False)
 
-    def _stopping(self, meas: Measurement, events=None):
+    def _stopping(self, meas: Measurement, events=None, may_finish: bool = True):
         beta = self.held_beta
         cmd, speed = self._open_loop_command(beta, np.zeros(3))
-        if np.max(np.abs(speed)) < self.ctl.stop_speed:
+        if may_finish and np.max(np.abs(speed)) < self.ctl.stop_speed:
             self.v = self.omega = 0.0
             self.finished = True
             self.state = State.READY

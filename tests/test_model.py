@@ -181,3 +181,36 @@ def test_no_icr_is_detected_for_inconsistent_wheels():
     model = SwmrModel(Geometry(MPO700, 0.045))
     _, residual = model.icr_twist(np.array([0.3, -0.5, 1.0, 0.2]))
     assert residual > 1e-2
+
+
+def test_steering_residual_is_the_angle_error_across_the_reference_axis(model):
+    """sin(beta_i - beta_ref_i) |p_dot_iS| / scale: blind to a reference that turns a wheel round."""
+    rng = np.random.default_rng(10)
+    s = np.where(rng.uniform(size=model.n) < 0.5, -1.0, 1.0)
+    s[0] = 1.0
+    scale = ca.SX.sym("scale", model.n)
+    y_ref = ca.SX.sym("y_ref", model.n + 5)
+    fn = ca.Function("r", [model.chi, y_ref, scale], [model.output_residual(model.chi, s, y_ref, scale)])
+    beta_fn = ca.Function("beta", [model.chi], [model.steering_angles(model.chi, s)])
+    speed_fn = ca.Function("v", [model.chi], [model.joint_speeds(model.chi, s)])
+    for _ in range(5):
+        chi = random_state(rng)
+        chi[4] = abs(chi[4])  # s_1 = +1
+        beta, speed = np.asarray(beta_fn(chi)).ravel(), np.asarray(speed_fn(chi)).ravel()
+        ref = np.concatenate([chi[:3] + rng.normal(scale=0.1, size=3), beta + rng.normal(scale=0.3, size=model.n),
+                              chi[4:] + rng.normal(scale=0.1, size=2)])
+        sc = rng.uniform(0.1, 1.0, size=model.n)
+        r = np.asarray(fn(chi, ref, sc)).ravel()
+        n = model.n
+        np.testing.assert_allclose(r[:3], [chi[0] - ref[0], chi[1] - ref[1], wrap_angle(chi[2] - ref[2])], atol=1e-12)
+        np.testing.assert_allclose(r[3:3 + n], np.sin(beta - ref[3:3 + n]) * np.abs(speed) / sc, atol=1e-12)
+        np.testing.assert_allclose(r[3 + n:], chi[4:] - ref[3 + n:], atol=1e-12)
+        # the reference turned round (beta + pi) gives the same axis: no steering residual
+        turned = ref.copy()
+        turned[3:3 + n] = beta + np.pi
+        np.testing.assert_allclose(np.asarray(fn(chi, turned, sc)).ravel()[3:3 + n], 0.0, atol=1e-12)
+        # smooth where a joint comes to rest: the Jacobian stays bounded as |p_dot_iS| -> 0
+        still = chi.copy()
+        still[4:] = 0.0
+        J = ca.Function("J", [model.chi], [ca.jacobian(model.output_residual(model.chi, s, ca.DM(ref), ca.DM(sc)), model.chi)])
+        assert np.all(np.isfinite(np.asarray(J(still))))
