@@ -33,7 +33,12 @@ SLACK_CURVATURE = 1e-3
 
 
 def condensed_qp_function(ocp: OCP) -> tuple[ca.Function, np.ndarray]:
-    """(w_bar, p) -> (H, f, C, g_hat, M, m); also returns the indices of the inputs in w."""
+    """(w_bar, p) -> the condensed QP in DAQP's layout; also returns the indices of the inputs in w.
+
+    Outputs, each a flat array read without copies: H (nu x nu), f, C (ng x nu, row by row), the
+    lower and upper bounds (the input boxes on du, then the rows of C du), M (nw x nu, row by row)
+    and m, with delta_w = M du + m.
+    """
     N, w, p = ocp.N, ocp.w, ocp.p
     nu = NU * N
     du = ca.SX.sym("du", nu)
@@ -59,12 +64,17 @@ def condensed_qp_function(ocp: OCP) -> tuple[ca.Function, np.ndarray]:
     Jg = ca.jacobian(ocp.inequality, w)
     C = ca.mtimes(Jg, M)
     g_hat = ocp.inequality + ca.mtimes(Jg, m)
+    u_index = np.arange(u_off, u_off + nu)
+    u_bar = w[u_index.tolist()]
+    lower = ca.vertcat(ca.DM(ocp.lbw[u_index]) - u_bar, ca.DM(ocp.lbg) - g_hat)
+    upper = ca.vertcat(ca.DM(ocp.ubw[u_index]) - u_bar, ca.DM(ocp.ubg) - g_hat)
+    # CasADi stores column by column: the transposes give C and M row by row (C-contiguous in numpy)
     fn = ca.Function(
         "condensed_qp", [w, p],
-        [ca.densify(H), ca.densify(f), ca.densify(C), ca.densify(g_hat), ca.densify(M), ca.densify(m)],
-        ["w_bar", "p"], ["H", "f", "C", "g_hat", "M", "m"],
+        [ca.densify(H), ca.densify(f), ca.densify(C.T), ca.densify(lower), ca.densify(upper),
+         ca.densify(M.T), ca.densify(m)],
+        ["w_bar", "p"], ["H", "f", "C_rows", "lower", "upper", "M_rows", "m"],
     )
-    u_index = np.arange(u_off, u_off + nu)
     return fn, u_index
 
 
@@ -81,17 +91,19 @@ class DaqpRti(Backend):
         self._qp = fast(fn)
         nu, ng = self.u_index.size, ocp.ng
         self.nu, self.ng = nu, ng
+        # Views of the compiled function's output buffers, in DAQP's layout: DAQP keeps pointers to
+        # them, and every evaluation rewrites them in place before `update` tells it what changed.
+        H, f, C, self._lower, self._upper, M, self._m = self._qp.outputs
+        self._H, self._f = H.reshape(nu, nu), f
+        self._C, self._M = C.reshape(ng, nu), M.reshape(ocp.nw, nu)
         # Simple bounds on du first (the input boxes), then every softened row C du in [lo, hi].
-        self.bu = np.full(nu + ng, np.inf)
-        self.bl = np.full(nu + ng, -np.inf)
         self.sense = np.zeros(nu + ng, dtype=np.int32)
         self.sense[nu:] = SOFT
-        self.lbw_u, self.ubw_u = ocp.lbw[self.u_index], ocp.ubw[self.u_index]
         self.model = daqp.Model()
         self._ready = False
 
-    def _setup(self, H, f, C):
-        self.model.setup(H, f, C, self.bu, self.bl, self.sense)
+    def _setup(self):
+        self.model.setup(self._H, self._f, self._C, self._upper, self._lower, self.sense)
         # Each soft row pays rho * violation in its own units (exact L1, as in the OCP) plus a
         # vanishing quadratic term that a dual active-set method needs. (DAQP's global w_soft
         # setting would weigh row-normalised violations instead, i.e. a different OCP.)
@@ -103,29 +115,21 @@ class DaqpRti(Backend):
 
     def solve(self, w_guess: np.ndarray, p: np.ndarray) -> Solution:
         t0 = time.perf_counter()
-        H, f, C, g_hat, M, m = self._qp(w_guess, p)
-        nu, ng, ocp = self.nu, self.ng, self.ocp
-        H = H.reshape(nu, nu, order="F")
-        C = C.reshape(ng, nu, order="F")
-        u_bar = w_guess[self.u_index]
-        self.bl[:nu] = self.lbw_u - u_bar
-        self.bu[:nu] = self.ubw_u - u_bar
-        self.bl[nu:] = ocp.lbg - g_hat
-        self.bu[nu:] = ocp.ubg - g_hat
+        self._qp(w_guess, p)
         t1 = time.perf_counter()
         if not self._ready:
-            self._setup(H, f, C)
-        else:
-            self.model.update(H=H, f=f, A=C, bupper=self.bu, blower=self.bl)
+            self._setup()
+        else:  # the same arrays, new contents: refactor H, rebuild the constraint data
+            self.model.update(H=self._H, f=self._f, A=self._C, bupper=self._upper, blower=self._lower)
         du, _, exitflag, info = self.model.solve()
         t2 = time.perf_counter()
-        du = np.asarray(du)
         ok = exitflag > 0 and bool(np.all(np.isfinite(du)))
         if ok:
-            w = w_guess + M.reshape(-1, nu, order="F") @ du + m
-            row = C @ du
-            slack = np.maximum(0.0, np.maximum(row - self.bu[nu:], self.bl[nu:] - row))
+            w = w_guess + self._M @ du + self._m
+            row = self._C @ du
+            nu = self.nu
+            slack = np.maximum(np.maximum(row - self._upper[nu:], self._lower[nu:] - row), 0.0)
         else:
-            w, slack = w_guess, np.zeros(ng)
+            w, slack = w_guess, np.zeros(self.ng)
         return Solution(w, slack, ok, f"daqp exit flag {exitflag}", (t1 - t0) * 1e3, (t2 - t1) * 1e3,
                         int(info.get("iterations", 1)))

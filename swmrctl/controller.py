@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import casadi as ca
 import numpy as np
 
 import solvers
@@ -10,7 +11,7 @@ from .compiled import fast
 from .model import Geometry, SwmrModel
 from .nmpc import Nmpc
 from .ocp import OCP, Bounds, OcpSettings
-from .state_trajectory import state_trajectory_function
+from .state_trajectory import state_trajectory_function, step_preparation_function
 
 
 class Controller:
@@ -40,11 +41,37 @@ class Controller:
             Bounds(tuple(limits.drive_velocity), tuple(limits.drive_acceleration), tuple(limits.steer_velocity)),
         )
         ctl = robot.control
-        stg = fast(state_trajectory_function(self.model, nm.horizon, nm.dt, ctl.kp, ctl.kd, ctl.dls_damping))
-        self._wheel_commands = fast(self.model.wheel_command_function(self.period))
+        # Algorithm 1 (symbolic); the control loop calls it inside the compiled step preparation
+        self.state_trajectory = state_trajectory_function(self.model, nm.horizon, nm.dt, ctl.kp, ctl.kd, ctl.dls_damping)
+        preparation = fast(step_preparation_function(self.state_trajectory, nm.horizon, self.model.n))
+        self._moving_commands = fast(self._moving_command_function())
         self.backend = solvers.create(solver, self.ocp)
-        self.nmpc = Nmpc(self.ocp, self.backend, stg, self.period)
+        self.nmpc = Nmpc(self.ocp, self.backend, preparation, self.period)
 
-    def wheel_commands(self, chi, u, signs):
-        """(beta_i, commanded omega_i, v_iW, v_iS) of every wheel for one control period."""
-        return [o.copy() for o in self._wheel_commands(chi, u, signs)]
+    def _moving_command_function(self) -> ca.Function:
+        """(chi, u, s, beta_measured) -> [beta_i, omega_i, v_iW, v_iS of every wheel], stacked.
+
+        The wheel commands of one control period (SwmrModel.wheel_command_function), with every
+        coordinated wheel found off its coordinated angle (lag, clamping, noise) steered back at
+        half the error per period (the drive follows: v_iW carries d * omega_i), and each commanded
+        angle on the measured wheel's continuous branch.
+        """
+        n = self.model.n
+        chi, u = ca.SX.sym("chi", 6), ca.SX.sym("u", 3)
+        s, measured = ca.SX.sym("s", n), ca.SX.sym("beta_measured", n)
+        beta, rates, drive, speed = self.model.wheel_command_function(self.period)(chi, u, s)
+        offset = ca.atan2(ca.sin(beta - measured), ca.cos(beta - measured))
+        correction = ca.vertcat(0, (self.beta_gain * offset)[1:])
+        out = ca.vertcat(measured + offset, rates + correction, drive + self.model.d * correction, speed)
+        return ca.Function("moving_commands", [chi, u, s, measured], [out], ["chi", "u", "s", "beta_measured"], ["wheels"])
+
+    @property
+    def beta_gain(self) -> float:
+        """Per-second gain that steers a coordinated wheel back onto its coordinated angle."""
+        return 0.5 / self.period
+
+    def moving_commands(self, chi, u, signs, beta_measured):
+        """(beta_i, commanded omega_i, v_iW, v_iS) of every wheel for one control period, fresh arrays."""
+        out = self._moving_commands(chi, u, signs, beta_measured)[0].copy()
+        n = self.model.n
+        return out[:n], out[n:2 * n], out[2 * n:3 * n], out[3 * n:]

@@ -13,6 +13,7 @@ v_1S) fixed when the NMPC is activated, so that beta_i = atan2(s_i N_i, s_i D_i)
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -56,6 +57,7 @@ class SwmrModel:
         self.b = [float(v) for v in geometry.positions[:, 0]]
         self.a = [float(v) for v in geometry.positions[:, 1]]
         self.d = float(geometry.caster_offset)
+        self._joint_1 = (self.b[0], self.a[0])
         self.chi = ca.SX.sym("chi", NX)
         self.u = ca.SX.sym("u", NU)
         self.s = ca.SX.sym("s", self.n)
@@ -211,8 +213,9 @@ class SwmrModel:
 
     def twist_from_reduced(self, beta_1: float, v: float, omega: float) -> np.ndarray:
         """Body twist of the base frame from the reduced state (beta_1, v_1S, omega)."""
-        b1, a1 = self.geometry.positions[0]
-        return np.array([v * np.cos(beta_1) + omega * a1, v * np.sin(beta_1) - omega * b1, omega])
+        b1, a1 = self._joint_1
+        c, s = math.cos(beta_1), math.sin(beta_1)
+        return np.array([v * c + omega * a1, v * s - omega * b1, omega])
 
     def curvature(self, beta: np.ndarray) -> float:
         """kappa = omega / v_1S of the ICR defined by the wheel angles (0 when the ICR is at infinity).

@@ -6,6 +6,8 @@ on a real robot (which integrates it from the measured joint states).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -48,8 +50,8 @@ def integrate_pose(pose: np.ndarray, twist: np.ndarray, h: float) -> np.ndarray:
     if abs(phi) < 1e-6:
         sa, ca_ = 1.0 - phi * phi / 6.0, phi / 2.0
     else:
-        sa, ca_ = np.sin(phi) / phi, (1.0 - np.cos(phi)) / phi
+        sa, ca_ = math.sin(phi) / phi, (1.0 - math.cos(phi)) / phi
     dx_b = (sa * vx - ca_ * vy) * h
     dy_b = (ca_ * vx + sa * vy) * h
-    c, s = np.cos(th), np.sin(th)
+    c, s = math.cos(th), math.sin(th)
     return np.array([x + c * dx_b - s * dy_b, y + s * dx_b + c * dy_b, th + phi])

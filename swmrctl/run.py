@@ -52,11 +52,18 @@ def clamp_command(cmd: WheelCommand, u: np.ndarray, limits) -> tuple[WheelComman
     lo_a, hi_a = limits.drive_acceleration
     rates, drives, a = cmd.steer_rate, cmd.drive_velocity, float(u[0])
     tol = VIOLATION_TOLERANCE
-    violated = (rates.min() < lo_w - tol or rates.max() > hi_w + tol or drives.min() < lo_v - tol
-                or drives.max() > hi_v + tol or a < lo_a - tol or a > hi_a + tol)
-    sent = WheelCommand(cmd.beta.copy(), np.minimum(np.maximum(rates, lo_w), hi_w),
-                        np.minimum(np.maximum(drives, lo_v), hi_v))
-    return sent, bool(violated)
+    r, d = rates.tolist(), drives.tolist()  # a handful of numbers: plain floats are quicker than ufuncs
+    violated = (min(r) < lo_w - tol or max(r) > hi_w + tol or min(d) < lo_v - tol
+                or max(d) > hi_v + tol or a < lo_a - tol or a > hi_a + tol)
+    if min(r) < lo_w or max(r) > hi_w:
+        rates = np.minimum(np.maximum(rates, lo_w), hi_w)
+    else:
+        rates = rates.copy()
+    if min(d) < lo_v or max(d) > hi_v:
+        drives = np.minimum(np.maximum(drives, lo_v), hi_v)
+    else:
+        drives = drives.copy()
+    return WheelCommand(cmd.beta.copy(), rates, drives), bool(violated)
 
 
 def _icr_world(tracker: Tracker, info: StepInfo, beta: np.ndarray) -> np.ndarray | None:

@@ -61,3 +61,62 @@ def state_trajectory_function(
         ["chi_k", "z_ref", "z_ref_dot", "z_ref_ddot", "s"],
         ["chi_ref", "u_ref", "y_ref"],
     )
+
+
+def hermite_pose(x, coefficients, rate):
+    """Pose, velocity and acceleration of one TabulatedReference interval at local position x.
+
+    coefficients: the interval's 18 polynomial coefficients (power-major, then x, y, theta) as
+    TabulatedReference.node_data gives them; rate = 1/h inside the reference, 0 where it is at rest.
+    """
+    c = ca.reshape(coefficients, 3, 6)  # column p: the coefficients of x^p
+    powers = [ca.SX(1.0)]
+    for _ in range(5):
+        powers.append(powers[-1] * x)
+    z = sum((c[:, p] * powers[p] for p in range(6)), ca.SX.zeros(3))
+    z_dot = sum((p * c[:, p] * powers[p - 1] for p in range(1, 6)), ca.SX.zeros(3)) * rate
+    z_ddot = sum((p * (p - 1) * c[:, p] * powers[p - 2] for p in range(2, 6)), ca.SX.zeros(3)) * rate**2
+    return z, z_dot, z_ddot
+
+
+def step_preparation_function(stg: ca.Function, horizon: int, n_wheels: int) -> ca.Function:
+    """Everything the NMPC does before the backend's solve, as one function (one compiled call per step).
+
+    (chi_k[6], x[N+1], coefficients[18 (N+1)], rate[N+1], s[n], w_prev[nw], fraction)
+        -> (p, w_ref, w_shift, z_0)
+
+    It evaluates the tabulated reference at the N+1 nodes (`hermite_pose`), runs Algorithm 1 (`stg`),
+    packs the OCP parameters p = (chi_k, y_ref, u_ref, s), and gives two linearisation points: the
+    state trajectory itself (w_ref, when there is no previous plan) and the previous plan w_prev
+    moved forward by `fraction` of a node interval (w_shift: linear interpolation between nodes, the
+    last state extrapolated, the last input held, node 0 set to chi_k). z_0 is the reference pose now.
+    """
+    N = horizon
+    chi_k = ca.SX.sym("chi_k", NX)
+    x = ca.SX.sym("x", N + 1)
+    coefficients = ca.SX.sym("coefficients", 18 * (N + 1))
+    rate = ca.SX.sym("rate", N + 1)
+    s = ca.SX.sym("s", n_wheels)
+    nw = NX * (N + 1) + NU * N
+    w_prev = ca.SX.sym("w_prev", nw)
+    fraction = ca.SX.sym("fraction")
+
+    poses = [hermite_pose(x[j], coefficients[18 * j:18 * (j + 1)], rate[j]) for j in range(N + 1)]
+    Z, Zd, Zdd = (ca.horzcat(*[pose[i] for pose in poses]) for i in range(3))
+    X_ref, U_ref, Y_ref = stg(chi_k, Z, Zd, Zdd, s)
+    p = ca.vertcat(chi_k, ca.vec(Y_ref), ca.vec(U_ref), s)
+    w_ref = ca.vertcat(ca.vec(X_ref), ca.vec(U_ref))
+
+    X = ca.reshape(w_prev[:NX * (N + 1)], NX, N + 1)
+    U = ca.reshape(w_prev[NX * (N + 1):], NU, N)
+    states = [chi_k] + [X[:, j] + fraction * (X[:, j + 1] - X[:, j]) for j in range(1, N)]
+    states.append(X[:, N] + fraction * (X[:, N] - X[:, N - 1]))
+    inputs = [U[:, j] + fraction * (U[:, j + 1] - U[:, j]) for j in range(N - 1)] + [U[:, N - 1]]
+    w_shift = ca.vertcat(*states, *inputs)
+    return ca.Function(
+        "step_preparation",
+        [chi_k, x, coefficients, rate, s, w_prev, fraction],
+        [p, w_ref, w_shift, Z[:, 0]],
+        ["chi_k", "x", "coefficients", "rate", "s", "w_prev", "fraction"],
+        ["p", "w_ref", "w_shift", "z_0"],
+    )

@@ -14,6 +14,7 @@ of v_1S and omega is its own integrator of u (they are not measured by the wheel
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from enum import Enum
 
@@ -65,7 +66,14 @@ class Tracker:
         lo, hi = self.robot.limits.steer_velocity
         keep = 1.0 - self.robot.nmpc.bound_margin
         self.steer_lo, self.steer_hi = keep * lo, keep * hi
-        self.beta_gain = 0.5 / self.period
+        self._node_times = controller.ocp.settings.dt * np.arange(controller.ocp.N + 1)
+        self._handlers = {
+            State.NOICR: self._noicr,
+            State.READY: self._ready,
+            State.STARTING: self._starting,
+            State.MOVING: self._moving,
+            State.STOPPING: self._stopping,
+        }
         self.odometry_gain = 0.1  # per control period: time constant ~10 periods
         self.state: State | None = None
         self.v = 0.0
@@ -136,8 +144,8 @@ class Tracker:
             return
         b1, a1 = self.model.geometry.positions[0]
         vx, vy, w = meas.twist
-        beta1 = meas.beta[0]
-        v1 = (vx - w * a1) * np.cos(beta1) + (vy + w * b1) * np.sin(beta1)
+        beta1 = float(meas.beta[0])
+        v1 = (vx - w * a1) * math.cos(beta1) + (vy + w * b1) * math.sin(beta1)
         # Odometry measures the period just ended, whose command was made for `applied`; the integrator
         # has moved on by one step since. Blending the measurement into the current value instead would
         # lag every open-loop ramp (Stopping would decelerate at 0.9 K and overrun the final pose).
@@ -150,14 +158,7 @@ class Tracker:
         if self.state is None:
             self.state = State.READY if self._has_icr(meas.beta) else State.NOICR
         self._correct_by_odometry(meas)
-        handler = {
-            State.NOICR: self._noicr,
-            State.READY: self._ready,
-            State.STARTING: self._starting,
-            State.MOVING: self._moving,
-            State.STOPPING: self._stopping,
-        }[self.state]
-        return handler(meas)
+        return self._handlers[self.state](meas)
 
     def _info(self, state, meas, u, speed, kappa, ref_pose=None, **kw) -> StepInfo:
         if ref_pose is None:
@@ -250,9 +251,7 @@ class Tracker:
         if self._should_stop(meas, tau):
             return self._begin_stopping(meas, events + ["final pose reached"])
         chi = self._chi(meas)
-        N, dt = self.c.ocp.N, self.c.ocp.settings.dt
-        z, zd, zdd = self.ref.sample(tau + dt * np.arange(N + 1))
-        result = self.c.nmpc.solve(chi, z.T, zd.T, zdd.T)
+        result = self.c.nmpc.solve(chi, *self.ref.node_data(tau + self._node_times))
         fallback = not result.ok
         if fallback:
             self.nmpc_failures += 1
@@ -262,18 +261,11 @@ class Tracker:
         if fallback:
             self.fallback_steps += 1
         u = result.u0
-        beta, rates, drive, speed = self.c.wheel_commands(chi, u, self.c.nmpc.signs)
-        # Coordinated wheels found off their coordinated angle (lag, clamping, noise) are steered
-        # back at half the error per period; the drive follows (v_iW carries d * omega_i).
-        correction = self.beta_gain * wrap_angle(beta - meas.beta)
-        correction[0] = 0.0
-        rates += correction
-        drive += self.model.d * correction
-        beta = meas.beta + wrap_angle(beta - meas.beta)  # stay on each wheel's continuous branch
+        # commanded angles, rates and drives, each coordinated wheel steered back onto its angle
+        beta, rates, drive, speed = self.c.moving_commands(chi, u, self.c.nmpc.signs, meas.beta)
         cmd = WheelCommand(beta, rates, drive)
-        kappa = u_kappa(self.v, self.omega)
-        info = self._info(
-            State.MOVING, meas, u, speed, kappa, ref_pose=z[0],
+        info = StepInfo(
+            State.MOVING, chi, u, speed, result.ref_pose, u_kappa(self.v, self.omega),
             stg_ms=result.stg_ms, lin_ms=result.prepare_ms, solver_ms=result.solve_ms,
             slack=result.slack_max, solver_ok=result.ok, fallback=fallback, events=events,
         )

@@ -16,13 +16,13 @@ def controller():
 
 def problem(controller, speed):
     """Moving straight on at `speed` with a slow turn; references from Algorithm 1."""
-    ocp, nmpc = controller.ocp, controller.nmpc
+    ocp = controller.ocp
     chi = np.array([0.0, 0.0, 0.0, 0.1, speed, 0.3])
     t = np.arange(ocp.N + 1) * ocp.settings.dt
     z = np.stack([speed * t, 0.02 * t, 0.3 * t])
     z_dot = np.stack([np.full_like(t, speed), np.full_like(t, 0.03), np.full_like(t, 0.3)])
     signs = np.ones(4)
-    X, U, Y = (a.copy() for a in nmpc.stg(chi, z.ravel("F"), z_dot.ravel("F"), np.zeros(z.size), signs))
+    X, U, Y = (np.asarray(a).ravel("F") for a in controller.state_trajectory(chi, z, z_dot, np.zeros(z.shape), signs))
     return np.concatenate([X, U]), np.concatenate([chi, Y, U, signs])
 
 

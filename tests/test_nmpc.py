@@ -48,3 +48,35 @@ def test_lasting_failure_stops_the_robot_when_the_plan_runs_out():
     assert summary["bounds"]["violations"] == 0
     last = log.rows[-1]
     assert np.all(last.cmd.drive_velocity == 0.0)
+
+
+def test_step_preparation_is_algorithm_1_on_the_sampled_reference_and_the_shifted_plan():
+    """The one compiled call per step: reference at the nodes, Algorithm 1, packing, shifted warm start."""
+    from swmrctl.trajectory import TabulatedReference
+
+    scenario = build_scenario("mpo700", "slalom", "clarabel-rti")
+    controller = scenario.controller
+    ocp, nmpc = controller.ocp, controller.nmpc
+    N, dt = ocp.N, ocp.settings.dt
+    table = TabulatedReference(scenario.reference)
+    t = 2.0 + dt * np.arange(N + 1)
+    rng = np.random.default_rng(3)
+    chi = np.concatenate([table.sample(2.0)[0] + rng.normal(scale=0.01, size=3), [0.2, 0.4, 0.05]])
+    signs = np.array([1.0, -1.0, 1.0, -1.0])
+    plan = rng.normal(size=ocp.nw)
+    fraction = 0.3
+    p, w_ref, w_shift, z0 = (a.copy() for a in nmpc.prepare(chi, *table.node_data(t), signs, plan, fraction))
+
+    z, z_dot, z_ddot = table.sample(t)
+    X, U, Y = (np.asarray(a).ravel("F") for a in controller.state_trajectory(chi, z.T, z_dot.T, z_ddot.T, signs))
+    np.testing.assert_allclose(p, np.concatenate([chi, Y, U, signs]), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(w_ref, np.concatenate([X, U]), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(z0, z[0], rtol=0, atol=1e-12)
+
+    states, inputs = ocp.unpack(plan)
+    x, u = states.copy(), inputs.copy()
+    x[:-1] += fraction * (states[1:] - states[:-1])
+    x[-1] += fraction * (states[-1] - states[-2])
+    x[0] = chi
+    u[:-1] += fraction * (inputs[1:] - inputs[:-1])
+    np.testing.assert_allclose(w_shift, ocp.pack(x, u), rtol=0, atol=1e-12)

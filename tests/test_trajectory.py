@@ -360,3 +360,25 @@ def test_tabulated_reference_matches_the_analytic_one(name):
     np.testing.assert_allclose(table.sample(2.5)[0], exact.sample(2.5)[0], atol=1e-12)
     np.testing.assert_array_equal(table.final_pose(), exact.final_pose())
     np.testing.assert_array_equal(table.start_direction(), exact.start_direction())
+
+
+@pytest.mark.parametrize("name", ["quick-slalom", "lemniscate", "line"])
+def test_node_data_evaluates_to_the_sampled_table(name):
+    """The control loop's path (node_data + the symbolic Hermite polynomial) gives what sample gives."""
+    import casadi as ca
+
+    from swmrctl.config import load_trajectory
+    from swmrctl.state_trajectory import hermite_pose
+    from swmrctl.trajectory import TabulatedReference, build_reference
+
+    table = TabulatedReference(build_reference(load_trajectory(name)))
+    x, c, r = ca.SX.sym("x"), ca.SX.sym("c", 18), ca.SX.sym("r")
+    fn = ca.Function("pose", [x, c, r], list(hermite_pose(x, c, r)))
+    t = np.concatenate([[-0.5, 0.0], np.linspace(0.0, table.duration, 401)[1:-1], [table.duration, table.duration + 0.3]])
+    xs, coefficients, rates = table.node_data(t)
+    coefficients = coefficients.reshape(t.size, 18)
+    want = table.sample(t)
+    for i in range(t.size):
+        got = [np.asarray(v).ravel() for v in fn(xs[i], coefficients[i], rates[i])]
+        for g, w, tol in zip(got, want, (1e-12, 1e-10, 1e-8)):  # rounding, scaled by 1/h per derivative
+            np.testing.assert_allclose(g, w[i], rtol=0, atol=tol)
