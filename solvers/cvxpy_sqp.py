@@ -9,6 +9,8 @@ At the iterate w, with R, h, g and their Jacobians J, J_h, J_g from the OCP:
 
 The problem is built once with every number that changes as a cvxpy Parameter, so each iteration
 only assigns values and re-solves (cvxpy keeps the parameter-to-data map and Clarabel's workspace).
+Converged when max |dw| < step_tolerance (1e-6; Gauss-Newton converges linearly, so each factor of
+ten below that costs one or two more QPs where the reference comes to rest), at most 20 QPs.
 A fixed point dw = 0 of Gauss-Newton SQP satisfies the NLP's own KKT conditions (the Hessian
 approximation changes the step, not the stationarity), so converged it agrees with a full NLP solver.
 """
@@ -52,7 +54,7 @@ class CvxpySqp(Backend):
     name = "cvxpy-sqp"
     kind = "SQP"
 
-    def __init__(self, ocp: OCP, step_tolerance: float = 1e-8, max_iterations: int = 20):
+    def __init__(self, ocp: OCP, step_tolerance: float = 1e-6, max_iterations: int = 20):
         super().__init__(ocp)
         self.step_tolerance = step_tolerance
         self.max_iterations = max_iterations
