@@ -17,6 +17,7 @@ variables; the tiny eps keeps the slack subproblem strictly convex, and the L1 t
 
 from __future__ import annotations
 
+import math
 import time
 
 import casadi as ca
@@ -96,6 +97,7 @@ class DaqpRti(Backend):
         H, f, C, self._lower, self._upper, M, self._m = self._qp.outputs
         self._H, self._f = H.reshape(nu, nu), f
         self._C, self._M = C.reshape(ng, nu), M.reshape(ocp.nw, nu)
+        self._lower_rows, self._upper_rows = self._lower[nu:], self._upper[nu:]
         # Simple bounds on du first (the input boxes), then every softened row C du in [lo, hi].
         self.sense = np.zeros(nu + ng, dtype=np.int32)
         self.sense[nu:] = SOFT
@@ -123,12 +125,14 @@ class DaqpRti(Backend):
             self.model.update(H=self._H, f=self._f, A=self._C, bupper=self._upper, blower=self._lower)
         du, _, exitflag, info = self.model.solve()
         t2 = time.perf_counter()
-        ok = exitflag > 0 and bool(np.all(np.isfinite(du)))
+        ok = exitflag > 0 and math.isfinite(du.dot(du))  # a NaN or inf anywhere makes the dot one
         if ok:
-            w = w_guess + self._M @ du + self._m
+            w = self._M @ du
+            w += w_guess
+            w += self._m
             row = self._C @ du
-            nu = self.nu
-            slack = np.maximum(np.maximum(row - self._upper[nu:], self._lower[nu:] - row), 0.0)
+            slack = np.maximum(row - self._upper_rows, self._lower_rows - row)
+            np.maximum(slack, 0.0, out=slack)
         else:
             w, slack = w_guess, np.zeros(self.ng)
         return Solution(w, slack, ok, f"daqp exit flag {exitflag}", (t1 - t0) * 1e3, (t2 - t1) * 1e3,

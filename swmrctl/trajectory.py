@@ -476,20 +476,27 @@ class TabulatedReference:
         self._scale = np.array([[1.0] * 6, [float(p) for p in range(6)], [float(p * (p - 1)) for p in range(6)]])
         self._coef_rows = np.ascontiguousarray(self._coef.reshape(segments, 6 * 3))  # per interval, power-major
         self._inv_h = 1.0 / h
+        self._inside_rate: dict[int, np.ndarray] = {}
 
     def node_data(self, t: np.ndarray):
-        """What `hermite_pose` needs to evaluate the table at the times t (the control loop's fast path).
+        """What `hermite_pose` needs to evaluate the table at the ascending times t (the control loop's fast path).
 
         Returns (x, coefficients, rate): each time's position in its interval (0..1), the 18
         polynomial coefficients of that interval per time (power-major, then x, y, theta; all the
         times' rows in one flat array), and 1/h inside (0, duration), 0 outside (where the
         reference is at rest). `sample` gives the same values; tests check that they agree.
         """
-        u = np.clip(t, 0.0, self.duration) * self._inv_h
+        # (called every control period: a few plain ufuncs, which cost less than np.clip and masks)
+        u = np.minimum(np.maximum(t, 0.0), self.duration) * self._inv_h
         k = u.astype(np.int64)
         np.minimum(k, self._segments - 1, out=k)
-        rate = ((t > 0.0) & (t < self.duration)) * self._inv_h
-        return u - k, self._coef_rows[k].ravel(), rate
+        if t[0] > 0.0 and t[-1] < self.duration:
+            rate = self._inside_rate.get(t.size)
+            if rate is None:  # read only: callers copy it into their buffers
+                rate = self._inside_rate[t.size] = np.full(t.size, self._inv_h)
+        else:
+            rate = ((t > 0.0) & (t < self.duration)) * self._inv_h
+        return u - k, self._coef_rows.take(k, axis=0).ravel(), rate
 
     def sample(self, t):
         times = np.asarray(t, dtype=float)
