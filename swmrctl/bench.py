@@ -2,8 +2,8 @@
 
 Each backend drives the same scenario in the simulator in this one process; the figures are the
 wall time per control step (what `timing_ms.step_*` of a run reports) and its parts: state
-trajectory generation (Algorithm 1, shift and packing), linearisation (QP data), the solve itself,
-and the rest (FSM, wheel-command mapping, clamping, logging).
+trajectory generation (the reference at the nodes, Algorithm 1, shift and packing), linearisation
+(QP data), the solve itself, and the rest (FSM, wheel-command mapping, clamping, logging).
 """
 
 from __future__ import annotations
