@@ -239,6 +239,10 @@ class Tracker:
         error = float(np.hypot(*(rest[:2] - final[:2])))
         previous, self._rest_error = self._rest_error, error
         if error <= self.ctl.stop_distance and abs(wrap_angle(rest[2] - final[2])) <= self.ctl.stop_angle:
+            if tau >= self.ref.duration:
+                joint = self.model.joint_velocities_for_twist(twist)
+                if np.max(np.hypot(joint[:, 0], joint[:, 1])) < self.ctl.stop_speed:
+                    return True  # the reference has ended and the NMPC has brought the base to rest
             # Close enough: stop where the predicted rest pose is nearest to the final pose.
             return previous is not None and error >= previous
         # The sign constraints keep the base moving, so near the end it may not get closer than

@@ -65,6 +65,9 @@ def test_quick_slalom_runs_into_the_driving_velocity_bound():
     _, _, summary = run("mpo700", "quick-slalom")
     assert summary["bounds"]["drive_velocity_max_abs"] >= 0.95 * 0.9
     assert summary["bounds"]["violations"] == 0
+    # The NMPC follows the reference down to rest at its end (9 s), and the run ends there, on the final pose.
+    assert summary["duration_s"] < 9.0 + 0.5
+    assert summary["final"]["e_p"] < 0.005
 
 
 @pytest.mark.parametrize("robot", ["tri3", "duo2"])
