@@ -52,17 +52,25 @@ class Controller:
         """(chi, u, s, beta_measured) -> [beta_i, omega_i, v_iW, v_iS of every wheel], stacked.
 
         The wheel commands of one control period (SwmrModel.wheel_command_function), with every
-        coordinated wheel found off its coordinated angle (lag, clamping, noise) steered back at
-        half the error per period (the drive follows: v_iW carries d * omega_i), and each commanded
-        angle on the measured wheel's continuous branch.
+        coordinated wheel found off its coordinated angle (lag, clamping, noise) steered back at up
+        to half the error per period (the drive follows: v_iW carries d * omega_i), and each
+        commanded angle on the measured wheel's continuous branch. The correction never takes a
+        steering rate or a drive velocity the NMPC kept within the robot's limits out of them.
         """
-        n = self.model.n
+        n, d = self.model.n, self.model.d
         chi, u = ca.SX.sym("chi", 6), ca.SX.sym("u", 3)
         s, measured = ca.SX.sym("s", n), ca.SX.sym("beta_measured", n)
         beta, rates, drive, speed = self.model.wheel_command_function(self.period)(chi, u, s)
         offset = ca.atan2(ca.sin(beta - measured), ca.cos(beta - measured))
-        correction = ca.vertcat(0, (self.beta_gain * offset)[1:])
-        out = ca.vertcat(measured + offset, rates + correction, drive + self.model.d * correction, speed)
+        limits = self.robot.limits
+        lowest, highest = limits.steer_velocity[0] - rates, limits.steer_velocity[1] - rates
+        if d > 0:
+            lowest = ca.fmax(lowest, (limits.drive_velocity[0] - drive) / d)
+            highest = ca.fmin(highest, (limits.drive_velocity[1] - drive) / d)
+        # (0 lies in [lowest, highest] whenever the NMPC's own commands are within the limits)
+        correction = ca.fmin(ca.fmax(self.beta_gain * offset, ca.fmin(lowest, 0)), ca.fmax(highest, 0))
+        correction = ca.vertcat(0, correction[1:])
+        out = ca.vertcat(measured + offset, rates + correction, drive + d * correction, speed)
         return ca.Function("moving_commands", [chi, u, s, measured], [out], ["chi", "u", "s", "beta_measured"], ["wheels"])
 
     @property

@@ -214,3 +214,15 @@ def test_non_ideal_simulator_still_tracks(options):
     assert summary["singularity"]["steering_flips"] == 0
     assert summary["tracking"]["e_p_avg"] < 0.005
     assert summary["final"]["e_p"] < 0.02
+
+
+def test_branch_correction_under_lag_stays_within_the_limits():
+    """With lagging drives the coordinated wheels fall behind their angles near the driving bound; steering
+    them back must not ask for more than the limits (it did: 28 clamped steps on the quick slalom)."""
+    scenario = build_scenario("mpo700", "quick-slalom", "daqp-rti")
+    opts = TrackOptions("mpo700", "quick-slalom", "daqp-rti", "sim", None, False, steer_lag=0.05, drive_lag=0.05,
+                        latency=1)
+    _, summary = execute(scenario, make_target("sim", scenario, opts), "daqp-rti", "sim")
+    assert summary["bounds"]["violations"] == 0
+    assert summary["singularity"]["steering_flips"] == 0
+    assert summary["final"]["e_p"] < 0.02
