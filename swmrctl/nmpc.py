@@ -3,8 +3,9 @@
 Each control step, one compiled call evaluates the reference at the nodes, runs Algorithm 1
 (chi_ref, u_ref, y_ref from the current state) and shifts the previous solution by one control
 period (the NMPC nodes are dt apart, the control period is shorter, so the shift interpolates);
-that is the linearisation point, node 0 set to the measured state; the backend improves it. When the backend fails, the previous plan, shifted to the current
-time, is used instead (and counted), until the plan runs out.
+that is the linearisation point, node 0 set to the measured state; the backend improves it.
+When the backend fails, the previous plan, shifted to the current time, is used instead (and
+counted), until the plan runs out.
 """
 
 from __future__ import annotations
