@@ -71,7 +71,8 @@ class Controller:
         correction = ca.fmin(ca.fmax(self.beta_gain * offset, ca.fmin(lowest, 0)), ca.fmax(highest, 0))
         correction = ca.vertcat(0, correction[1:])
         out = ca.vertcat(measured + offset, rates + correction, drive + d * correction, speed)
-        return ca.Function("moving_commands", [chi, u, s, measured], [out], ["chi", "u", "s", "beta_measured"], ["wheels"])
+        return ca.Function("moving_commands", [chi, u, s, measured], [out],
+                           ["chi", "u", "s", "beta_measured"], ["wheels"])
 
     @property
     def beta_gain(self) -> float:

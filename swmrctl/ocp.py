@@ -89,10 +89,8 @@ class OCP:
         sqrt_wy = ca.DM(np.sqrt(np.asarray(st.w_state, dtype=float)))
         sqrt_wu = ca.DM(np.sqrt(np.asarray(st.w_input, dtype=float)))
         s0 = 2.0 * st.sign_epsilon  # below this reference joint speed a steering row fades out
-        residual = [
-            sqrt_wy * m.output_residual(X[:, j], s, Yref[:, j], ca.sqrt(self._reference_joint_speeds(Yref[:, j]) ** 2 + s0**2))
-            for j in range(N + 1)
-        ]
+        scales = [ca.sqrt(self._reference_joint_speeds(Yref[:, j]) ** 2 + s0**2) for j in range(N + 1)]
+        residual = [sqrt_wy * m.output_residual(X[:, j], s, Yref[:, j], scales[j]) for j in range(N + 1)]
         residual += [sqrt_wu * (U[:, j] - Uref[:, j]) for j in range(N)]
         self.residual = ca.vertcat(*residual)
 
