@@ -291,7 +291,8 @@ class ControlConfig(_Section):
 
     rate_hz: Positive = 75.0
     a_init: Positive = 0.1  # m/s^2: Starting accelerates v1S with this magnitude
-    k_stop: Positive = 1.0  # 1/s: Stopping decelerates with u = -k_stop·(v1S, ω, 0)
+    k_stop: Positive = 1.0  # 1/s: Stopping decelerates with u = -k_stop·(v1S, ω, 0); faster (within the drive
+    # acceleration limit) when the state trajectory turns the base back near the end, so it rests on the final pose
     kp: Gains = (4.0, 4.0, 2.0)  # K_P of the state trajectory generation, on (x, y, θ)
     kd: Gains = (2.0, 2.0, 1.0)  # K_D
     # Keys beyond Table I, all optional:

@@ -5,7 +5,8 @@ Each control step, one compiled call evaluates the reference at the nodes, runs 
 period (the NMPC nodes are dt apart, the control period is shorter, so the shift interpolates);
 that is the linearisation point, node 0 set to the measured state; the backend improves it.
 When the backend fails, the previous plan, shifted to the current time, is used instead (and
-counted), until the plan runs out.
+counted), until the plan runs out. The step is split in two (`prepare_step`, then `solve`) so that
+the tracker can look at the state trajectory before it asks the backend to follow it.
 """
 
 from __future__ import annotations
@@ -34,12 +35,23 @@ class NmpcResult:
     ref_pose: np.ndarray  # the reference pose at this step's time
 
 
+@dataclass
+class PreparedStep:
+    """One step's OCP parameters and linearisation point, before the backend has run."""
+
+    p: np.ndarray
+    guess: np.ndarray
+    z_0: np.ndarray  # the reference pose at this step's time
+    stg_ms: float
+    turns_back: bool  # the state trajectory reverses wheel 1 (s_1 v_1S < 0) at some node
+
+
 class Nmpc:
     def __init__(self, ocp: OCP, backend: Backend, preparation: BufferedFunction, control_period: float):
         """preparation: `state_trajectory.step_preparation_function`, compiled."""
         self.ocp = ocp
         self.backend = backend
-        self.prepare = preparation
+        self.preparation = preparation
         self.period = control_period
         self.excess = fast(ocp.commanded_excess())
         self.max_refinements = 3
@@ -65,16 +77,22 @@ class Nmpc:
         i = self._inputs_at + NU * k
         return self._plan[i:i + NU]
 
-    def solve(self, chi_k: np.ndarray, x: np.ndarray, coefficients: np.ndarray, rate: np.ndarray) -> NmpcResult:
+    def prepare_step(
+        self, chi_k: np.ndarray, x: np.ndarray, coefficients: np.ndarray, rate: np.ndarray
+    ) -> PreparedStep:
         """x, coefficients, rate: the reference at the N+1 nodes (TabulatedReference.node_data)."""
         t0 = time.perf_counter()
         plan = self._plan
-        p, w_ref, w_shift, z_0 = self.prepare(
+        p, w_ref, w_shift, z_0 = self.preparation(
             chi_k, x, coefficients, rate, self.signs,
             self._no_plan if plan is None else plan, self._plan_age / self.ocp.settings.dt,
         )
         guess = w_ref if plan is None else w_shift
-        stg_ms = (time.perf_counter() - t0) * 1e3
+        turns_back = bool(np.any(self.signs[0] * p[self.ocp.v1_ref_index] < 0.0))
+        return PreparedStep(p, guess, z_0, (time.perf_counter() - t0) * 1e3, turns_back)
+
+    def solve(self, step: PreparedStep) -> NmpcResult:
+        p, guess = step.p, step.guess
         sol = self.backend.solve(guess, p)
         # One Gauss-Newton step is exact for the first period's bounds only near its linearisation
         # point; after a large step (at activation, after a disturbance) the commands it gives may
@@ -97,7 +115,7 @@ class Nmpc:
             self.failures += 1
             u0 = self.plan_input()
             u0 = None if u0 is None else u0.copy()
-        return NmpcResult(u0, sol.ok, stg_ms, sol.prepare_ms, sol.solve_ms, slack_max, sol.status, z_0.copy())
+        return NmpcResult(u0, sol.ok, step.stg_ms, sol.prepare_ms, sol.solve_ms, slack_max, sol.status, step.z_0.copy())
 
     def advance(self) -> None:
         """One control period has passed since the plan in use was computed."""

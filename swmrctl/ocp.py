@@ -85,6 +85,8 @@ class OCP:
         self.w = ca.vertcat(ca.vec(X), ca.vec(U))
         self.p = ca.vertcat(x0, ca.vec(Yref), ca.vec(Uref), s)
         self.nw, self.np_ = self.w.numel(), self.p.numel()
+        # where each node's reference v_1S sits in p
+        self.v1_ref_index = NX + self.ny * np.arange(N + 1) + n + 3
 
         sqrt_wy = ca.DM(np.sqrt(np.asarray(st.w_state, dtype=float)))
         sqrt_wu = ca.DM(np.sqrt(np.asarray(st.w_input, dtype=float)))

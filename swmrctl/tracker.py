@@ -6,7 +6,8 @@ Starting  accelerate open loop along the fixed ICR, u = (a_init, a_init * kappa,
           steering joint moves at start_speed or more -> Moving (branch signs s_i fixed here)
 Moving    state trajectory generation + NMPC; near the final pose at the reference's end -> Stopping
 Stopping  decelerate open loop along the fixed ICR, u = (-K v_1S, -K omega, 0), until every joint
-          speed is below stop_speed -> Ready (the run is over)
+          speed is below stop_speed -> Ready (the run is over). K is k_stop, or higher when the
+          state trajectory turns the base back near the end (see Tracker._stop_gain)
 
 The tracker knows nothing of the target: it turns a Measurement into a WheelCommand. Its estimate
 of v_1S and omega is its own integrator of u (they are not measured by the wheels' encoders).
@@ -86,6 +87,10 @@ class Tracker:
         self.noicr_target: np.ndarray | None = None
         self._landed = False  # NoICR has commanded its final step onto the target
         self._rest_error: float | None = None  # error of the predicted rest pose at the last step
+        self.stop_gain = ctl.k_stop  # K of the current (or last) Stopping phase
+        keep = 1.0 - self.robot.nmpc.bound_margin
+        lo, hi = self.robot.limits.drive_acceleration
+        self._deceleration = keep * min(-lo, hi)  # what Stopping may ask of any wheel's drive
         self.finished = False
         self.nmpc_failures = 0
         self.fallback_steps = 0
@@ -226,36 +231,74 @@ class Tracker:
         self._integrate(u)
         return cmd, info
 
-    def _should_stop(self, meas: Measurement, tau: float) -> bool:
+    def _should_stop(self, meas: Measurement, tau: float, turns_back: bool) -> tuple[float, str] | None:
+        """(gain K, reason) to begin Stopping with now, or None to stay in Moving."""
+        k_stop = self.ctl.k_stop
         if tau >= self.ref.duration + self.ctl.overrun:
-            return True
+            return k_stop, "reference overrun"
         if tau < self.ref.duration - self.ctl.stop_lead:
-            return False
+            return None
         # Where the open-loop stop would bring the base: the twist decays as exp(-K t) at a fixed
         # ICR, so the base travels one twist/K along its current arc.
         twist = self.model.twist_from_reduced(meas.beta[0], self.v, self.omega)
-        rest = integrate_pose(meas.pose, twist, 1.0 / self.ctl.k_stop)
         final = self.ref.final_pose()
+        if turns_back:
+            gain = self._stop_gain(meas.pose, twist, final)
+            if gain is not None:
+                return gain, "the state trajectory turns back: stopping on the final pose"
+        rest = integrate_pose(meas.pose, twist, 1.0 / k_stop)
         error = float(np.hypot(*(rest[:2] - final[:2])))
         previous, self._rest_error = self._rest_error, error
         if error <= self.ctl.stop_distance and abs(wrap_angle(rest[2] - final[2])) <= self.ctl.stop_angle:
             if tau >= self.ref.duration:
                 joint = self.model.joint_velocities_for_twist(twist)
                 if np.max(np.hypot(joint[:, 0], joint[:, 1])) < self.ctl.stop_speed:
-                    return True  # the reference has ended and the NMPC has brought the base to rest
+                    # the reference has ended and the NMPC has brought the base to rest
+                    return k_stop, "final pose reached"
             # Close enough: stop where the predicted rest pose is nearest to the final pose.
-            return previous is not None and error >= previous
+            if previous is not None and error >= previous:
+                return k_stop, "final pose reached"
+            return None
         # The sign constraints keep the base moving, so near the end it may not get closer than
         # stop_distance: stop where the predicted rest pose is closest (its error starts growing).
-        return tau >= self.ref.duration and previous is not None and error > previous
+        if tau >= self.ref.duration and previous is not None and error > previous:
+            return k_stop, "final pose reached"
+        return None
+
+    def _stop_gain(self, pose: np.ndarray, twist: np.ndarray, final: np.ndarray) -> float | None:
+        """The gain K >= k_stop whose open-loop stop comes to rest nearest the final pose, if it is close enough.
+
+        Asked when Algorithm 1's state trajectory reverses wheel 1 within the horizon: near the end
+        of a reference that the base does not follow exactly, its feedback asks the base to turn back
+        at walking pace. The NMPC cannot follow that (the sign constraints forbid v_1S = 0, where
+        H(chi) is singular), and as the base slows down its problem degenerates: the wheels' steering
+        rates grow as the joints slow and the SQP needs many iterations. Stopping from here instead
+        with K raised so that the base comes to rest on the final pose ends the run where it should,
+        without the NMPC's last, least regular second. K is bounded so that no wheel's drive (and no
+        joint) decelerates faster than the drive acceleration limit allows. None: no such K puts the
+        rest pose within stop_distance and stop_angle (Moving goes on).
+        """
+        joint = self.model.joint_velocities_for_twist(twist)
+        # |v_iW| = |v_iS + d omega| <= |p_dot_iS| + d |omega|; all of them decay as exp(-K t)
+        fastest = float(np.max(np.hypot(joint[:, 0], joint[:, 1]))) + self.model.d * abs(float(twist[2]))
+        k_min = self.ctl.k_stop
+        k_max = max(k_min, self._deceleration / fastest) if fastest > 0 else k_min
+        gain, rest = landing_gain(pose, twist, final[:2], k_min, k_max)
+        error = float(np.hypot(*(rest[:2] - final[:2])))
+        if error <= self.ctl.stop_distance and abs(wrap_angle(rest[2] - final[2])) <= self.ctl.stop_angle:
+            return gain
+        return None
 
     def _moving(self, meas: Measurement, events=None):
         events = list(events or [])
         tau = self.reference_time(meas.t)
-        if self._should_stop(meas, tau):
-            return self._begin_stopping(meas, events + ["final pose reached"])
         chi = self._chi(meas)
-        result = self.c.nmpc.solve(chi, *self.ref.node_data(tau + self._node_times))
+        step = self.c.nmpc.prepare_step(chi, *self.ref.node_data(tau + self._node_times))
+        stop = self._should_stop(meas, tau, step.turns_back)
+        if stop is not None:
+            gain, reason = stop
+            return self._begin_stopping(meas, events + [reason], gain)
+        result = self.c.nmpc.solve(step)
         fallback = not result.ok
         if fallback:
             self.nmpc_failures += 1
@@ -277,8 +320,11 @@ class Tracker:
         self.c.nmpc.advance()
         return cmd, info
 
-    def _begin_stopping(self, meas: Measurement, events):
+    def _begin_stopping(self, meas: Measurement, events, gain: float | None = None):
         self.state = State.STOPPING
+        self.stop_gain = self.ctl.k_stop if gain is None else gain
+        if self.stop_gain != self.ctl.k_stop:
+            events = events + [f"stop gain K = {self.stop_gain:.2f} 1/s"]
         self.held_beta = meas.beta.copy()
         self.kappa = u_kappa(self.v, self.omega)
         # At least one Stopping step, even when the NMPC has already brought the base almost to rest:
@@ -293,7 +339,7 @@ class Tracker:
             self.finished = True
             self.state = State.READY
             return self._ready(meas, events=list(events or []) + ["at rest"])
-        u = np.array([-self.ctl.k_stop * self.v, -self.ctl.k_stop * self.omega, 0.0])
+        u = np.array([-self.stop_gain * self.v, -self.stop_gain * self.omega, 0.0])
         info = self._info(State.STOPPING, meas, u, speed, self.kappa, events=list(events or []))
         self._integrate(u)
         return cmd, info
@@ -303,3 +349,30 @@ def u_kappa(v: float, omega: float) -> float:
     """Curvature omega / v_1S of the current motion (0 for a straight line)."""
     return 0.0 if abs(omega) < 1e-12 else (omega / v if abs(v) > 1e-12 else float("inf"))
 
+
+def landing_gain(
+    pose: np.ndarray, twist: np.ndarray, target_xy: np.ndarray, k_min: float, k_max: float
+) -> tuple[float, np.ndarray]:
+    """Gain K in [k_min, k_max] whose open-loop stop comes to rest nearest target_xy; (K, rest pose).
+
+    Under u = -K (v_1S, omega, 0) the twist decays as exp(-K t) at a fixed ICR, so the base comes to
+    rest after travelling one twist/K along its current arc: the rest pose is integrate_pose(pose,
+    twist, h) with h = 1/K. The distance to the target is searched over h on a grid, then refined
+    between the best point's neighbours.
+    """
+    from scipy.optimize import minimize_scalar
+
+    def distance(h: float) -> float:
+        rest = integrate_pose(pose, twist, h)
+        return math.hypot(rest[0] - target_xy[0], rest[1] - target_xy[1])
+
+    h = np.geomspace(1.0 / k_max, 1.0 / k_min, 17) if k_max > k_min else np.array([1.0 / k_min])
+    d = [distance(x) for x in h]
+    i = int(np.argmin(d))
+    best_h = float(h[i])
+    if h.size > 1:
+        lo, hi = h[max(i - 1, 0)], h[min(i + 1, h.size - 1)]
+        found = minimize_scalar(distance, bounds=(lo, hi), method="bounded", options={"xatol": 1e-9})
+        if found.fun < d[i]:
+            best_h = float(found.x)
+    return 1.0 / best_h, integrate_pose(pose, twist, best_h)

@@ -65,9 +65,52 @@ def test_quick_slalom_runs_into_the_driving_velocity_bound():
     _, _, summary = run("mpo700", "quick-slalom")
     assert summary["bounds"]["drive_velocity_max_abs"] >= 0.95 * 0.9
     assert summary["bounds"]["violations"] == 0
-    # The NMPC follows the reference down to rest at its end (9 s), and the run ends there, on the final pose.
+    # The run ends when the reference does (9 s), on the final pose.
     assert summary["duration_s"] < 9.0 + 0.5
     assert summary["final"]["e_p"] < 0.005
+
+
+def test_a_state_trajectory_that_turns_back_ends_in_a_stop_on_the_final_pose():
+    """The quick slalom's base leads its reference at the end, so Algorithm 1 starts to reverse it."""
+    scenario, log, summary = run("mpo700", "quick-slalom")
+    stopping = [r for r in log.rows if r.info.state == State.STOPPING]
+    first = stopping[0]
+    assert any("turns back" in e for e in first.info.events)
+    tau = first.t - scenario.tracker.t_start
+    assert tau < scenario.reference.duration - 0.3  # well before the reference ends, at walking pace
+    gain = scenario.tracker.stop_gain
+    assert gain > scenario.robot.control.k_stop
+    assert summary["final"]["e_p"] < 0.002 and summary["final"]["e_theta"] < 0.002
+    # The raised gain asks no wheel to decelerate faster than the drive acceleration limit.
+    a_max = scenario.robot.limits.drive_acceleration[1]
+    period = 1.0 / scenario.robot.control.rate_hz
+    drives = np.array([r.cmd.drive_velocity for r in stopping])
+    assert np.max(np.abs(np.diff(drives, axis=0))) / period <= a_max
+    assert max(abs(r.info.u[0]) for r in stopping) <= a_max
+    # The NMPC never had to follow the reversal: the steering stayed calm to the end.
+    assert summary["bounds"]["steer_velocity_max_abs"] < 0.5 * scenario.robot.limits.steer_velocity[1]
+    assert summary["singularity"]["steering_flips"] == 0
+
+
+def test_landing_gain_puts_the_open_loop_stop_on_the_target():
+    from swmrctl.tracker import landing_gain
+
+    pose = np.array([1.0, 2.0, 0.5])
+    c, s = np.cos(0.5), np.sin(0.5)
+    ahead = lambda d: pose[:2] + d * np.array([c, s])  # noqa: E731  on the base's straight path
+    # Straight motion at 0.1 m/s: the base rests 0.1/K ahead.
+    gain, rest = landing_gain(pose, np.array([0.1, 0.0, 0.0]), ahead(0.04), 1.0, 10.0)
+    assert gain == pytest.approx(2.5, rel=1e-6)
+    np.testing.assert_allclose(rest[:2], ahead(0.04), atol=1e-8)
+    # Targets out of reach take the nearest end of the range.
+    assert landing_gain(pose, np.array([0.1, 0.0, 0.0]), ahead(0.5), 1.0, 10.0)[0] == pytest.approx(1.0)
+    assert landing_gain(pose, np.array([0.1, 0.0, 0.0]), ahead(-0.05), 1.0, 10.0)[0] == pytest.approx(10.0)
+    # On an arc (radius 0.2 m): a point 0.3 rad along it is reached after 0.06 m, K = 0.1 / 0.06.
+    twist = np.array([0.1, 0.0, 0.5])
+    target = pose[:2] + 0.2 * np.array([np.sin(0.5 + 0.3) - s, c - np.cos(0.5 + 0.3)])
+    gain, rest = landing_gain(pose, twist, target, 1.0, 10.0)
+    assert gain == pytest.approx(0.1 / 0.06, rel=1e-5)
+    np.testing.assert_allclose(rest, [*target, 0.5 + 0.3], atol=1e-7)
 
 
 @pytest.mark.parametrize("robot", ["tri3", "duo2"])

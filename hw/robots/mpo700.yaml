@@ -22,7 +22,7 @@ limits:
 control:
   rate_hz: 75                # control steps per second
   a_init: 0.1                # [m/s^2] open-loop acceleration of Starting
-  k_stop: 1.0                # [1/s] open-loop deceleration gain of Stopping
+  k_stop: 1.0                # [1/s] open-loop deceleration gain of Stopping (its least value: README)
   kp: [4.0, 4.0, 2.0]        # K_P on (x, y, θ) of the state trajectory generation
   kd: [2.0, 2.0, 1.0]        # K_D on (x, y, θ)
   # Optional FSM settings, shown with their defaults:
