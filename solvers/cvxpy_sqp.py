@@ -9,10 +9,15 @@ At the iterate w, with R, h, g and their Jacobians J, J_h, J_g from the OCP:
 
 The problem is built once with every number that changes as a cvxpy Parameter, so each iteration
 only assigns values and re-solves (cvxpy keeps the parameter-to-data map and Clarabel's workspace).
-Converged when max |dw| < step_tolerance (1e-6; Gauss-Newton converges linearly, so each factor of
-ten below that costs one or two more QPs where the reference comes to rest), at most 20 QPs.
-A fixed point dw = 0 of Gauss-Newton SQP satisfies the NLP's own KKT conditions (the Hessian
-approximation changes the step, not the stationarity), so converged it agrees with a full NLP solver.
+Converged, at most 20 QPs, when either
+- the step is small: max |dw| < step_tolerance (1e-6), or
+- the new iterate w + dw satisfies the NLP's first-order (KKT) conditions to kkt_tolerance (1e-6),
+  with the multipliers of the QP just solved (as acados' SQP and SNOPT test): stationarity of the
+  Lagrangian in w, the equalities, the softened inequalities and their complementarity.
+The second test is what usually ends a step after its first QP; without it, confirming a step costs
+a second QP that moves w by less than 1e-6. A fixed point dw = 0 of Gauss-Newton SQP satisfies the
+NLP's own KKT conditions (the Hessian approximation changes the step, not the stationarity), so
+converged it agrees with a full NLP solver.
 """
 
 from __future__ import annotations
@@ -54,9 +59,10 @@ class CvxpySqp(Backend):
     name = "cvxpy-sqp"
     kind = "SQP"
 
-    def __init__(self, ocp: OCP, step_tolerance: float = 1e-6, max_iterations: int = 20):
+    def __init__(self, ocp: OCP, step_tolerance: float = 1e-6, kkt_tolerance: float = 1e-6, max_iterations: int = 20):
         super().__init__(ocp)
         self.step_tolerance = step_tolerance
+        self.kkt_tolerance = kkt_tolerance
         self.max_iterations = max_iterations
         w, p = ocp.w, ocp.p
         box_hi = np.flatnonzero(np.isfinite(ocp.ubw)).tolist()
@@ -92,6 +98,28 @@ class CvxpySqp(Backend):
         self._qp = cp.Problem(cp.Minimize(cost), constraints)
         assert self._qp.is_dpp()
         self._dw, self._sigma = dw, sigma
+        self._constraints = constraints
+        # cvxpy compiles (canonicalises) a problem at its first solve: do it now, not in the first
+        # control step (~0.1 s).
+        self._linearisation.value = np.zeros(self._linearisation.size)
+        self._qp.get_problem_data(cp.CLARABEL, solver_opts=CLARABEL_OPTIONS)
+        self._kkt = fast(kkt_residuals(ocp))
+        self._rows = (upper, lower, np.asarray(box_hi, dtype=int), np.asarray(box_lo, dtype=int))
+
+    def last_multipliers(self) -> tuple[np.ndarray, ...]:
+        """The QP's duals as the NLP's: lambda of h, mu_u / mu_l of g's upper / lower rows, nu of the boxes.
+
+        cvxpy's Lagrangian adds dual * (lhs - rhs) for `lhs <= rhs` (dual >= 0; `a >= b` is `b <= a`)
+        and for `lhs == rhs`.
+        """
+        ocp = self.ocp
+        upper, lower, box_hi, box_lo = self._rows
+        eq, up, lo, hi, bl = (np.asarray(c.dual_value, dtype=float).ravel() for c in self._constraints)
+        mu_u, mu_l, nu = np.zeros(ocp.ng), np.zeros(ocp.ng), np.zeros(ocp.nw)
+        mu_u[upper], mu_l[lower] = up, lo
+        nu[box_hi] += hi
+        nu[box_lo] -= bl
+        return eq, mu_u, mu_l, nu
 
     def solve(self, w_guess: np.ndarray, p: np.ndarray) -> Solution:
         w = w_guess.copy()
@@ -124,6 +152,12 @@ class CvxpySqp(Backend):
             if np.max(np.abs(dw)) < self.step_tolerance:
                 status = "converged"
                 break
+            t3 = time.perf_counter()
+            kkt = self._kkt(w, p, *self.last_multipliers(), sigma)[0]
+            prepare += time.perf_counter() - t3
+            if np.max(kkt) < self.kkt_tolerance:
+                status = "converged (KKT)"
+                break
         # At the iteration limit w is still an SQP iterate, each of its QPs solved: a better plan
         # than one real-time iteration gives, so it is used (status says it did not converge).
         return Solution(
@@ -135,3 +169,29 @@ class CvxpySqp(Backend):
             solve_ms=solve * 1e3,
             iterations=iteration,
         )
+
+
+def kkt_residuals(ocp: OCP) -> ca.Function:
+    """(w, p, lambda, mu_u, mu_l, nu, sigma) -> (stationarity, equality, inequality, complementarity).
+
+    Infinity norms of the first-order conditions of the softened NLP at w, for the multipliers of
+    h = 0 (lambda), of g - sigma <= ubg (mu_u), of g + sigma >= lbg (mu_l) and of the boxes (nu, upper
+    minus lower). The slacks enter linearly, so their own stationarity holds as the QP left it.
+    """
+    w, p = ocp.w, ocp.p
+    lam = ca.SX.sym("lambda", ocp.equality.numel())
+    mu_u, mu_l = ca.SX.sym("mu_u", ocp.ng), ca.SX.sym("mu_l", ocp.ng)
+    nu, sigma = ca.SX.sym("nu", ocp.nw), ca.SX.sym("sigma", ocp.ng)
+    g = ocp.inequality
+    lagrangian = ca.sumsqr(ocp.residual) + ca.dot(lam, ocp.equality) + ca.dot(mu_u - mu_l, g) + ca.dot(nu, w)
+    upper = np.flatnonzero(np.isfinite(ocp.ubg)).tolist()
+    lower = np.flatnonzero(np.isfinite(ocp.lbg)).tolist()
+    above = g[upper] - ca.DM(ocp.ubg[upper]) - sigma[upper]  # <= 0 when satisfied
+    below = ca.DM(ocp.lbg[lower]) - sigma[lower] - g[lower]
+    residuals = ca.vertcat(
+        ca.mmax(ca.fabs(ca.gradient(lagrangian, w))),
+        ca.mmax(ca.fabs(ocp.equality)),
+        ca.fmax(0.0, ca.fmax(ca.mmax(above), ca.mmax(below))),
+        ca.fmax(ca.mmax(ca.fabs(mu_u[upper] * above)), ca.mmax(ca.fabs(mu_l[lower] * below))),
+    )
+    return ca.Function("sqp_kkt_residuals", [w, p, lam, mu_u, mu_l, nu, sigma], [residuals])

@@ -87,6 +87,25 @@ def test_full_solvers_agree_on_the_first_input(first_input):
     np.testing.assert_allclose(first_input("casadi-ipopt"), first_input("cvxpy-sqp"), rtol=0, atol=1e-5)
 
 
+def test_sqp_stops_where_the_nlp_kkt_conditions_hold(problem):
+    """cvxpy-sqp's KKT test: the NLP's first-order conditions at the new iterate, the QP's multipliers."""
+    require("cvxpy-sqp")
+    from solvers.cvxpy_sqp import CvxpySqp, kkt_residuals
+
+    ocp, w0, p = problem
+    strict = CvxpySqp(ocp, step_tolerance=1e-11, kkt_tolerance=0.0)
+    exact = strict.solve(w0, p)
+    assert exact.status == "converged"
+    kkt = kkt_residuals(ocp)
+    residuals = np.asarray(kkt(exact.w, p, *strict.last_multipliers(), exact.slack)).ravel()
+    assert np.max(residuals) < 1e-8, residuals  # at the solution, with its multipliers: all four hold
+    shifted = exact.w + 1e-3 * np.random.default_rng(0).standard_normal(ocp.nw)
+    assert np.asarray(kkt(shifted, p, *strict.last_multipliers(), exact.slack)).ravel()[0] > 1e-4
+    quick = CvxpySqp(ocp).solve(w0, p)
+    assert quick.status == "converged (KKT)" and quick.iterations < exact.iterations
+    np.testing.assert_allclose(ocp.unpack(quick.w)[1][0], ocp.unpack(exact.w)[1][0], rtol=0, atol=1e-7)
+
+
 @pytest.mark.parametrize("rti", RTI)
 @pytest.mark.parametrize("full", CONVERGED)
 def test_iterated_rti_agrees_with_the_full_solvers(rti, full, first_input):
