@@ -278,10 +278,13 @@ class Tracker:
         joint) decelerates faster than the drive acceleration limit allows. None: no such K puts the
         rest pose within stop_distance and stop_angle (Moving goes on).
         """
+        k_min = self.ctl.k_stop
+        reach = math.hypot(twist[0], twist[1]) / k_min  # the longest stop: the arc is no longer than this
+        if math.hypot(pose[0] - final[0], pose[1] - final[1]) > reach + self.ctl.stop_distance:
+            return None  # far from the final pose: no search on every step of a long turn-back
         joint = self.model.joint_velocities_for_twist(twist)
         # |v_iW| = |v_iS + d omega| <= |p_dot_iS| + d |omega|; all of them decay as exp(-K t)
         fastest = float(np.max(np.hypot(joint[:, 0], joint[:, 1]))) + self.model.d * abs(float(twist[2]))
-        k_min = self.ctl.k_stop
         k_max = max(k_min, self._deceleration / fastest) if fastest > 0 else k_min
         gain, rest = landing_gain(pose, twist, final[:2], k_min, k_max)
         error = float(np.hypot(*(rest[:2] - final[:2])))
