@@ -33,9 +33,6 @@ from . import fsm
 from .reduced_state import ReducedState
 from .stop_planner import StopDecision, StopPlanner
 
-ODOMETRY_STATES = (State.STARTING, State.MOVING, State.STOPPING)  # the base moves: odometry corrects the estimate
-
-
 @dataclass
 class StepInfo:
     state: State
@@ -219,8 +216,6 @@ class Tracker:
 
     # ------------------------------------------------------------------ the step
     def step(self, meas: Measurement) -> tuple[WheelCommand, StepInfo]:
-        if self.state in ODOMETRY_STATES:
-            self.estimate.correct_by_odometry(meas)
         return fsm.run_step(self, fsm.Step(meas))
 
     def command(self, step: fsm.Step) -> tuple[WheelCommand, StepInfo]:
@@ -303,7 +298,6 @@ class Tracker:
         est = self.estimate
         omega_before = est.omega
         est.v, est.omega = self.kinematics.v1s(out.twist, float(meas.beta[0])), float(out.twist[2])
-        est.applied = (est.v, est.omega)  # what odometry measures next
         # u as the paper's (a, a_omega, omega_1): the largest drive acceleration, omega's rate, wheel 1's rate
         u = np.array([out.drive_acceleration, (est.omega - omega_before) / self.period, out.command.steer_rate[0]])
         info = StepInfo(State.MOVING, self._chi(meas), u, out.joint_speed, ref_pose, self.kinematics.curvature(meas.beta),
