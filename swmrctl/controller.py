@@ -16,10 +16,6 @@ from .state_trajectory import state_trajectory_function, step_preparation_functi
 
 
 class Controller:
-    # Smallest singular value of the no-lateral-slip constraints below which the wheel axes are
-    # taken to meet in one point (the ICR exists).
-    icr_tolerance = 1e-3
-
     def __init__(self, robot, solver: str = solvers.DEFAULT):
         self.robot = robot
         self.period = 1.0 / robot.control.rate_hz

@@ -11,7 +11,8 @@ forward   fit_twist: the body twist that best fits the wheels' steering angles, 
           velocities (least squares, as odometry does), and the slip that no rigid motion explains;
 inverse   joint_velocities / joint_speeds / drive_velocities: what each wheel does under a body twist;
           twist_from_reduced and v1s: between a twist and the reduced state (beta_1, v_1S, omega);
-ICR       lateral_matrix, icr_twist, has_icr, icr_on_joint, curvature, icr_point.
+ICR       lateral_matrix, icr_twist, icr_twist_toward, misalignment, has_icr, icr_on_joint, curvature,
+          icr_point.
 """
 
 from __future__ import annotations
@@ -136,10 +137,43 @@ class WheelKinematics:
         residual = float(sv[2]) if sv.size >= 3 else 0.0
         return vt[2], residual
 
+    def icr_twist_toward(self, beta: np.ndarray, toward: np.ndarray, tolerance: float) -> np.ndarray:
+        """The unit twist compatible with the wheel angles (within `tolerance` rad, as has_icr) nearest `toward`.
+
+        Where the wheels admit more than one ICR (two wheels whose axes lie on one line: any point of it), the
+        smallest singular vector is any of them, and steering noise picks one at random; this is the one of
+        them that moves the base most like `toward`, or icr_twist's when none does better.
+        """
+        A = self.lateral_matrix(beta)
+        _, sv, vt = np.linalg.svd(A, full_matrices=True)
+        sv = np.concatenate([sv, np.zeros(3 - sv.size)])
+        null = vt[sv <= tolerance]  # rows: the twists each wheel's axis admits within about `tolerance`
+        fallback = vt[2] * (1.0 if float(vt[2] @ toward) >= 0 else -1.0)
+        if len(null) < 2:
+            return fallback
+        twist = null.T @ (null @ toward)
+        norm = float(np.linalg.norm(twist))
+        if norm < 1e-12 or self.misalignment(beta, twist / norm) > tolerance:
+            return fallback
+        return twist / norm
+
+    def misalignment(self, beta: np.ndarray, twist: np.ndarray) -> float:
+        """The largest angle (mod pi) between a wheel and the direction its steering joint moves in under
+        `twist` [rad]; a wheel whose joint the twist leaves at rest (the ICR on it) fits any angle."""
+        beta = np.asarray(beta, dtype=float)
+        joint = self.joint_velocities(twist)
+        speed = np.hypot(joint[:, 0], joint[:, 1])
+        moving = speed > self.ON_JOINT * max(float(speed.max()), 1e-12)
+        if not moving.any():
+            return 0.0
+        across = np.abs(joint[:, 1] * np.cos(beta) - joint[:, 0] * np.sin(beta))
+        return float(np.max(np.arcsin(np.minimum(across[moving] / speed[moving], 1.0))))
+
     def has_icr(self, beta: np.ndarray, tolerance: float) -> bool:
-        """Whether the wheel axes meet in one point (or are parallel), up to `tolerance` on the residual."""
-        _, residual = self.icr_twist(beta)
-        return residual <= tolerance
+        """Whether the wheel axes meet in one point (or are parallel): every wheel within `tolerance` rad
+        (mod pi) of the angle the least-squares ICR (icr_twist) gives it."""
+        twist, _ = self.icr_twist(beta)
+        return self.misalignment(beta, twist) <= tolerance
 
     def icr_on_joint(self, twist: np.ndarray) -> bool:
         """Whether the twist's ICR lies on a steering joint: that wheel could never start rolling."""

@@ -70,9 +70,10 @@ def clamp_command(cmd: WheelCommand, u: np.ndarray, bounds: Bounds) -> tuple[Whe
 def _icr_world(tracker: Tracker, info: StepInfo, beta: np.ndarray) -> np.ndarray | None:
     if info.state == State.NOICR:
         return None
-    twist, residual = tracker.kinematics.icr_twist(beta)
-    point = tracker.kinematics.icr_point(twist)
-    if point is None or residual > tracker.c.icr_tolerance:
+    if not tracker.has_icr(beta):
+        return None
+    point = tracker.kinematics.icr_point(tracker.icr_twist(beta))
+    if point is None:
         return None
     x, y, th = info.chi[:3]
     c, s = math.cos(th), math.sin(th)

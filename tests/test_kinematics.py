@@ -115,10 +115,47 @@ def test_coordinated_wheels_have_the_icr_of_their_twist(n):
 def test_inconsistent_wheels_have_no_icr():
     kin = WheelKinematics(MPO700, D)
     beta = np.array([0.3, -0.5, 1.0, 0.2])
-    _, residual = kin.icr_twist(beta)
+    twist, residual = kin.icr_twist(beta)
     assert residual > 1e-2
+    worst = kin.misalignment(beta, twist)
+    assert worst > 0.1
     assert not kin.has_icr(beta, 1e-3)
-    assert kin.has_icr(beta, residual)  # the tolerance is on the residual, inclusive
+    assert not kin.has_icr(beta, np.nextafter(worst, 0.0))
+    assert kin.has_icr(beta, worst)  # the tolerance is on the wheels' angles, inclusive
+
+
+def test_misalignment_is_the_largest_wheel_angle_off_the_twist_mod_pi():
+    kin = WheelKinematics(MPO700, D)
+    twist = np.array([0.2, 0.1, 0.4])
+    beta = steering_for(kin, twist)
+    assert kin.misalignment(beta, twist) < 1e-12
+    assert kin.misalignment(beta + np.array([0.0, np.pi, 0.0, -np.pi]), twist) < 1e-9  # turned round: same axis
+    off = beta + np.array([0.0, 0.004, -0.007, 0.002])
+    assert kin.misalignment(off, twist) == pytest.approx(0.007, rel=1e-9)
+    # a wheel whose joint the twist leaves at rest fits any angle
+    b1, a1 = MPO700[0]
+    about_joint_1 = np.array([a1, -b1, 1.0])
+    beta = steering_for(kin, about_joint_1)
+    beta[0] = 1.234
+    assert kin.misalignment(beta, about_joint_1) < 1e-9
+
+
+def test_collinear_axes_start_along_the_wanted_icr_whatever_the_noise():
+    """Two wheels across the line joining them admit every ICR on that line; steering noise made the smallest
+    singular vector any of them (duo2 started circle-inward at a random curvature). Of those they admit, the
+    twist nearest the wanted one is taken; wheels that admit one ICR keep it."""
+    kin = WheelKinematics(np.array([[0.25, 0.0], [-0.25, 0.0]]), D)
+    wanted = np.array([0.0, 1.0, -1.0]) / np.sqrt(2.0)  # sideways, turning about (1, 0)
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        beta = np.pi / 2 + rng.normal(0.0, 0.002, 2)
+        twist = kin.icr_twist_toward(beta, wanted, 0.015)
+        assert kin.misalignment(beta, twist) <= 0.015
+        np.testing.assert_allclose(twist, wanted, atol=0.01)
+    four = WheelKinematics(MPO700, D)
+    beta = steering_for(four, np.array([0.2, 0.1, 0.4]))
+    null, _ = four.icr_twist(beta)
+    assert abs(abs(four.icr_twist_toward(beta, wanted, 0.015) @ null) - 1.0) < 1e-12
 
 
 def test_two_wheels_always_have_an_icr():

@@ -41,6 +41,25 @@ def assert_lands(summary: dict) -> None:
     assert summary["singularity"]["steering_flips"] == 0
 
 
+@pytest.mark.parametrize("robot, trajectory, seed", [
+    ("mpo700", "quick-slalom", 1),  # was 19.7 cm / 0.14 rad off: the estimate's leak braked at 0.7 of the bound
+    ("mpo700", "lemniscate", 1),  # was 14 mrad off in heading
+    ("duo2", "circle-inward", 2),  # started along a random ICR of its two collinear axes: flips, 0.6 m off
+])
+def test_the_stop_lands_under_lag_latency_and_noise(robot, trajectory, seed):
+    summary = run(robot, trajectory, sim=realistic(seed))
+    assert_lands(summary)
+    assert summary["fsm_states"][0] == "Ready"  # no NoICR at rest from the steering noise
+
+
+def test_the_stop_lands_in_mujoco_with_latency_and_noise():
+    pytest.importorskip("mujoco", reason="target mujoco needs the package mujoco (pip install 'swmrctl[mujoco]')")
+    summary = run("mpo700", "quick-slalom", "mujoco", latency_steps=1, noise_steering=NOISE_STEERING,
+                  noise_drive=NOISE_DRIVE, seed=1)
+    assert_lands(summary)
+    assert summary["fsm_states"][0] == "Ready"
+
+
 def test_the_estimate_integrates_what_was_applied_whatever_lagging_wheels_measure():
     """v_1S and omega are the state the commands are made from: odometry of wheels that lag them by 50 ms must
     not pull them back (the old blend did: every acceleration, the braking of the quick slalom and Stopping's
@@ -56,3 +75,18 @@ def test_the_estimate_integrates_what_was_applied_whatever_lagging_wheels_measur
         assert info.state == State.STARTING
         v.append(tr.estimate.v)
     np.testing.assert_allclose(np.diff(v), tr.a_sign * tr.ctl.a_init * tr.period, rtol=1e-12)
+
+
+@pytest.mark.parametrize("robot, trajectory", [("mpo700", "circle-inward"), ("mpo700", "quick-slalom"),
+                                               ("tri3", "circle-inward")])
+def test_steering_noise_at_rest_does_not_send_the_start_configuration_into_noicr(robot, trajectory):
+    """Every wheel off its start angle by up to three noise deviations, in every combination of signs:
+    the wheels still admit an ICR and the run starts."""
+    scenario = build_scenario(robot, trajectory, "clarabel-rti")
+    n = scenario.robot.n
+    for k in range(2**n):
+        signs = np.array([1.0 if k >> i & 1 else -1.0 for i in range(n)])
+        beta = scenario.start_beta + 3 * NOISE_STEERING * signs
+        tracker = Tracker(scenario.controller, scenario.reference)
+        _, info = tracker.step(Measurement(0.0, scenario.start_pose, beta))
+        assert info.rules == ["initial_icr", "trajectory_available"], (signs, info.rules)

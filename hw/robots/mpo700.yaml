@@ -34,6 +34,7 @@ control:
   # overrun: 5.0             # [s] Stopping is forced this long after the reference ends
   # noicr_gain: 3.0          # [1/s] gain steering the wheels to a configuration with an ICR
   # noicr_tolerance: 0.001   # [rad] NoICR -> Ready when every wheel is this close to its target
+  # icr_tolerance: 0.015     # [rad] an ICR exists when every wheel is this close to the angle it gives
   # dls_damping: 0.01        # damping of the singularity-robust inverse of H(χ)
 
 nmpc:

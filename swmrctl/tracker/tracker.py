@@ -131,16 +131,22 @@ class Tracker:
         return beta_now + wrap_angle(2 * (angles - beta_now)) / 2
 
     def has_icr(self, beta: np.ndarray) -> bool:
-        return self.kinematics.has_icr(beta, self.c.icr_tolerance)
+        return self.kinematics.has_icr(beta, self.ctl.icr_tolerance)
 
-    def usable_icr(self, beta: np.ndarray) -> bool:
+    def usable_icr(self, beta: np.ndarray, pose: np.ndarray | None = None) -> bool:
         """The wheels admit an ICR that is not on a steering joint (a wheel there could not start)."""
-        twist, residual = self.kinematics.icr_twist(beta)
-        return residual <= self.c.icr_tolerance and not self.kinematics.icr_on_joint(twist)
+        return self.has_icr(beta) and not self.kinematics.icr_on_joint(self.icr_twist(beta, pose))
+
+    def icr_twist(self, beta: np.ndarray, pose: np.ndarray | None = None) -> np.ndarray:
+        """The wheels' ICR as a unit body twist: of those they admit (two wheels on one line of axes admit every
+        point of it), the one nearest the direction the reference leaves its start in, seen from `pose` (default:
+        the reference's start pose)."""
+        toward = self._reference_twist_body(self.ref.start_pose() if pose is None else pose)
+        return self.kinematics.icr_twist_toward(beta, toward, self.ctl.icr_tolerance)
 
     def in_start_configuration(self, meas: Measurement) -> bool:
         """A usable ICR, and every wheel within start_tolerance (mod pi) of the reference's start configuration."""
-        if not self.usable_icr(meas.beta):
+        if not self.usable_icr(meas.beta, meas.pose):
             return False
         start = self.start_configuration(meas.pose, meas.beta)
         return float(np.max(np.abs(start - meas.beta))) <= self.start_tolerance
@@ -179,7 +185,7 @@ class Tracker:
     def rolling_signs_from_rest(self, beta: np.ndarray) -> np.ndarray:
         """The branch signs s_i with which the wheels would roll had Starting accelerated the base (after
         prepare_start): along the wheels' ICR twist, oriented so that v_1S has the sign a_sign."""
-        twist, _ = self.kinematics.icr_twist(beta)
+        twist = self.icr_twist(beta)
         twist = twist * self.a_sign * np.sign(self.kinematics.v1s(twist, beta[0]))
         signs = np.sign(self.kinematics.drive_velocities(twist, beta)[1])
         signs[0] = self.a_sign
@@ -193,7 +199,7 @@ class Tracker:
     # ------------------------------------------------------------------ actions (the FSM's rules call them)
     def prepare_start(self, meas: Measurement) -> None:
         """Ready -> Starting: accelerate the way the reference moves (rotation weighed by the robot's size)."""
-        twist, _ = self.kinematics.icr_twist(meas.beta)
+        twist = self.icr_twist(meas.beta, meas.pose)
         ref = self._reference_twist_body(meas.pose)
         weights = np.array([1.0, 1.0, self.c.size**2])
         self.a_sign = 1.0 if float(np.sum(weights * twist * ref)) >= 0 else -1.0
