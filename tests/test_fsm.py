@@ -11,6 +11,7 @@ from swmrctl.controller import Controller
 from swmrctl.interfaces import Measurement, State
 from swmrctl.tracker import Tracker
 from swmrctl.tracker.fsm import RULES
+from swmrctl.tracker.stop_planner import Approach
 from swmrctl.trajectory import build_reference
 
 NO_ICR = np.array([0.3, -0.5, 1.0, 0.2])  # these wheel axes have no common point
@@ -238,18 +239,23 @@ def test_at_rest_on_goal(tracker):
 
 
 def test_nearest_rest(tracker):
-    # rests exactly on the final pose, no closer than the previous step's prediction (0)
-    _, info = moving(tracker, tracker.ref.duration - 1.0, behind_final(tracker, 0.05), 0.05, rest_error=0.0)
+    # rests 3 mm short of the final pose (the tail below stop_speed), more than stop_margin worse than the least (0)
+    _, info = moving(tracker, tracker.ref.duration - 1.0, behind_final(tracker, 0.05), 0.05,
+                     rest_error=Approach(0.0, on_goal=True, ended=False))
     assert_moving_ended_by(tracker, info, "nearest_rest")
     assert info.events == ["final pose reached (nearest predicted rest)"]
 
 
 def test_closest_after_end(tracker):
-    # rests 5 cm short of the final pose, farther than the previous step's 4 cm
-    _, info = moving(tracker, tracker.ref.duration + 0.5, behind_final(tracker, 0.1), 0.05, rest_error=0.04)
+    # rests 5 cm short of the final pose, farther than the least prediction so far, 4 cm
+    since_end = Approach(0.04, on_goal=False, ended=True)
+    _, info = moving(tracker, tracker.ref.duration + 0.5, behind_final(tracker, 0.1), 0.05, rest_error=since_end)
     assert_moving_ended_by(tracker, info, "closest_after_end")
     assert info.events == ["final pose reached (closest after the reference's end)"]
-    assert tracker.rest_error == pytest.approx(0.05)  # the tracker keeps the planner's prediction
+    assert tracker.rest_error == since_end  # the tracker keeps the planner's approach
+    _, info = moving(tracker, tracker.ref.duration + 0.5, behind_final(tracker, 0.1), 0.05,
+                     rest_error=Approach(0.06, on_goal=False, ended=True))
+    assert info.rules == [] and tracker.rest_error.least == pytest.approx(0.053, abs=1e-4)  # 5 cm and the tail
 
 
 class FailingBackend:

@@ -43,13 +43,23 @@ def assert_lands(summary: dict) -> None:
 
 @pytest.mark.parametrize("robot, trajectory, seed", [
     ("mpo700", "quick-slalom", 1),  # was 19.7 cm / 0.14 rad off: the estimate's leak braked at 0.7 of the bound
-    ("mpo700", "lemniscate", 1),  # was 14 mrad off in heading
+    ("mpo700", "lemniscate", 1),  # was 14 mrad off in heading: the stop's landing ignored the heading
+    ("tri3", "circle-inward", 1),  # was 6 cm off, 29 violations
     ("duo2", "circle-inward", 2),  # started along a random ICR of its two collinear axes: flips, 0.6 m off
+    ("duo2", "quick-slalom", 1),  # was 4.9 cm / 56 mrad off, flips and a violation
 ])
 def test_the_stop_lands_under_lag_latency_and_noise(robot, trajectory, seed):
     summary = run(robot, trajectory, sim=realistic(seed))
     assert_lands(summary)
     assert summary["fsm_states"][0] == "Ready"  # no NoICR at rest from the steering noise
+
+
+def test_the_ideal_simulator_lands_on_the_final_pose():
+    """Where the world does what the tracker says, the stop lands where it was planned: the prediction knows
+    that Stopping ends at stop_speed, and the landing weighs the heading (was 1.8 mm / 18.3 mrad off)."""
+    summary = run("mpo700", "slalom")
+    assert summary["final"]["e_p"] <= 0.0005 and summary["final"]["e_theta"] <= 0.0005, summary["final"]
+    assert summary["bounds"]["violations"] == 0 and summary["singularity"]["steering_flips"] == 0
 
 
 def test_the_stop_lands_in_mujoco_with_latency_and_noise():

@@ -1,6 +1,7 @@
 """The stop planner as a pure function: each rule fires, does not fire just outside its condition, and the
 planner changes nothing it is given. Straight motion along the heading keeps the predicted rest pose exact:
-a base `behind` the final pose moving at v comes to rest v/K further on."""
+a base `behind` the final pose moving at v comes to rest (v - stop_speed)/K further on (`travel`): Stopping
+ends once every joint is slower than stop_speed."""
 
 import copy
 from dataclasses import replace
@@ -11,8 +12,8 @@ import pytest
 from swmrctl.config import load_robot
 from swmrctl.kinematics import WheelKinematics
 from swmrctl.tracker.stop_planner import (
-    AT_REST_ON_GOAL, CLOSEST_AFTER_END, NEAREST_REST, OVERRUN, STOP_RULES, TURNS_BACK, StopPlanner, bounded_minimum,
-    landing_gain,
+    AT_REST_ON_GOAL, CLOSEST_AFTER_END, NEAREST_REST, OVERRUN, STOP_RULES, TURNS_BACK, Approach, StopPlanner,
+    bounded_minimum, landing_gain,
 )
 
 ROBOT = load_robot("mpo700")
@@ -36,8 +37,23 @@ def forward(v: float) -> np.ndarray:
     return np.array([v, 0.0, 0.0])
 
 
+def travel(v: float, gain: float = CTL.k_stop) -> float:
+    """How far Stopping with gain K carries a base moving straight at v: to stop_speed, v/K less its tail."""
+    return (v - CTL.stop_speed) / gain
+
+
 def decide(tau, pose, twist, turns_back=False, rest_error=None, planner=PLANNER):
     return planner.decide(tau, pose, twist, turns_back, rest_error)
+
+
+def on_goal_since(least: float) -> Approach:
+    """The rest pose has been on the goal, before the reference's end, at best `least` from it."""
+    return Approach(least, on_goal=True, ended=False)
+
+
+def off_goal_after_end(least: float) -> Approach:
+    """The reference has ended, the rest pose off the goal, at best `least` from it since."""
+    return Approach(least, on_goal=False, ended=True)
 
 
 def rule(*args, **kw):
@@ -46,81 +62,97 @@ def rule(*args, **kw):
 
 
 def test_overrun_fires_at_duration_plus_overrun_and_keeps_the_rest_error():
-    decision, kept = decide(OVERRUN_AT, behind(1.0), forward(0.1), rest_error=0.3)
-    assert (decision.rule, decision.gain, kept) == (OVERRUN, CTL.k_stop, 0.3)
+    decision, kept = decide(OVERRUN_AT, behind(1.0), forward(0.1), rest_error=off_goal_after_end(0.3))
+    assert (decision.rule, decision.gain, kept) == (OVERRUN, CTL.k_stop, off_goal_after_end(0.3))
     # just before: the base is far from the goal, nothing else fires
     assert rule(OVERRUN_AT - 1e-9, behind(1.0), forward(0.1)) is None
 
 
 def test_nothing_is_asked_before_the_stop_lead_window():
-    on_goal = (behind(0.05), forward(0.05))  # comes to rest exactly on the final pose
-    assert decide(WINDOW - 1e-9, *on_goal, rest_error=0.0) == (None, 0.0)  # the rest error is not predicted
-    assert decide(WINDOW - 1e-9, *on_goal, turns_back=True, rest_error=0.0) == (None, 0.0)
-    assert rule(WINDOW, *on_goal, rest_error=0.0) == NEAREST_REST
+    on_goal = (behind(travel(0.05) + 0.001), forward(0.05))  # comes to rest 1 mm short of the final pose
+    assert decide(WINDOW - 1e-9, *on_goal) == (None, None)  # the rest error is not predicted
+    assert decide(WINDOW - 1e-9, *on_goal, turns_back=True) == (None, None)
+    assert rule(WINDOW, *on_goal, rest_error=on_goal_since(0.0)) == NEAREST_REST
 
 
 def test_turns_back_lands_the_base_on_the_final_pose_with_a_raised_gain():
-    pose, twist = behind(0.01), forward(0.05)  # with k_stop it would rest 4 cm beyond the final pose
-    decision, kept = decide(END - 0.5, pose, twist, turns_back=True, rest_error=0.2)
-    assert decision.rule == TURNS_BACK and kept == 0.2
-    assert decision.gain == pytest.approx(0.05 / 0.01, rel=1e-6)  # rests 1 cm on: on the final pose
-    # without the turn-back the rest pose is 4 cm off: no rule fires, the error is predicted
+    pose, twist = behind(0.01), forward(0.05)  # with k_stop it would rest 3.7 cm beyond the final pose
+    decision, kept = decide(END - 0.5, pose, twist, turns_back=True, rest_error=on_goal_since(0.2))
+    assert decision.rule == TURNS_BACK and kept == on_goal_since(0.2)
+    assert decision.gain == pytest.approx(travel(0.05) / 0.01, rel=1e-6)  # rests 1 cm on: on the final pose
+    # without the turn-back the same landing is predicted, exact: Moving goes on until it gets worse
     decision, kept = decide(END - 0.5, pose, twist, turns_back=False)
-    assert decision is None and kept == pytest.approx(0.04)
+    assert decision is None and kept.on_goal and kept.least == pytest.approx(0.0, abs=1e-9)
+    assert decide(END - 0.5, pose, twist, turns_back=False, rest_error=kept)[0] is None
 
 
 def test_turns_back_needs_a_gain_within_the_deceleration_limit():
     pose, twist = behind(0.01), forward(0.05)
-    # K = 5 lands it; the joints' speed 0.05 m/s allows K <= deceleration / 0.05
+    # K = 4.7 lands it; the joints' speed 0.05 m/s allows K <= deceleration / 0.05
     assert rule(END - 0.5, pose, twist, turns_back=True, planner=replace(PLANNER, deceleration=0.25)) == TURNS_BACK
-    # K <= 2.5: the rest pose stays 1 cm + 1 mm beyond: just outside stop_distance
-    limited = replace(PLANNER, deceleration=0.05 * 0.05 / (0.01 + CTL.stop_distance + 0.001))
+    # at most the K that leaves the rest pose 1 cm + 1 mm beyond: just outside stop_distance
+    k_max = travel(0.05) / (0.01 + CTL.stop_distance + 0.001)
+    limited = replace(PLANNER, deceleration=0.05 * k_max)
     assert rule(END - 0.5, pose, twist, turns_back=True, planner=limited) is None
     assert limited.turn_back_gain(pose, twist) is None
 
 
 def test_turns_back_is_not_searched_far_from_the_final_pose():
-    # the longest stop (k_stop) carries the base 0.05 m: from 0.05 + stop_distance + 1 mm it cannot arrive
+    # the longest stop (k_stop) carries the base less than 0.05 m: from 0.05 + stop_distance + 1 mm it cannot arrive
     far = behind(0.05 + CTL.stop_distance + 0.001)
     assert PLANNER.turn_back_gain(far, forward(0.05)) is None
-    assert PLANNER.turn_back_gain(behind(0.05), forward(0.05)) == pytest.approx(CTL.k_stop)
+    assert PLANNER.turn_back_gain(behind(travel(0.05)), forward(0.05)) == pytest.approx(CTL.k_stop)
 
 
 def test_at_rest_on_goal_fires_once_the_reference_has_ended():
     slow = forward(0.9 * CTL.stop_speed)
     decision, kept = decide(END, FINAL.copy(), slow)
     assert decision.rule == AT_REST_ON_GOAL and decision.gain == CTL.k_stop
-    assert kept == pytest.approx(0.9 * CTL.stop_speed / CTL.k_stop)
+    assert kept == Approach(0.0, on_goal=True, ended=True)  # slower than stop_speed: the base rests where it is
     assert rule(END - 1e-9, FINAL.copy(), slow) is None  # the reference has not ended
     assert rule(END, FINAL.copy(), forward(1.01 * CTL.stop_speed)) is None  # a joint is not slow enough
 
 
-def test_nearest_rest_fires_when_the_rest_pose_stops_getting_closer():
-    pose, twist = behind(0.055), forward(0.05)  # rests 5 mm short of the final pose
-    decision, error = decide(END - 1.0, pose, twist, rest_error=None)  # the first prediction
-    assert decision is None and error == pytest.approx(0.005)
-    decision, kept = decide(END - 1.0, pose, twist, rest_error=error)  # no closer than before
-    assert decision.rule == NEAREST_REST and kept == error
-    assert rule(END - 1.0, pose, twist, rest_error=error + 1e-9) is None  # still getting closer
+def test_nearest_rest_fires_when_the_landing_has_got_worse_by_the_margin():
+    pose, twist = behind(travel(0.05) + 0.005), forward(0.05)  # rests 5 mm short of the final pose
+    decision, first = decide(END - 1.0, pose, twist, rest_error=None)  # the first prediction
+    assert decision is None and first.on_goal and not first.ended and first.least == pytest.approx(0.005)
+    error = first.least
+    least = on_goal_since(error - CTL.stop_margin - 1e-9)  # it has been this good: now stop_margin worse
+    decision, kept = decide(END - 1.0, pose, twist, rest_error=least)
+    assert decision.rule == NEAREST_REST and decision.gain == CTL.k_stop and kept == least
+    not_yet = on_goal_since(error - CTL.stop_margin + 1e-9)
+    assert decide(END - 1.0, pose, twist, rest_error=not_yet) == (None, not_yet)
+    decision, kept = decide(END - 1.0, pose, twist, rest_error=on_goal_since(error + 1e-9))  # still getting closer
+    assert decision is None and kept == on_goal_since(error)
+    # the rest pose has just come on the goal: a new approach starts, whatever the landing was off it
+    decision, kept = decide(END - 1.0, pose, twist, rest_error=Approach(0.0, on_goal=False, ended=False))
+    assert decision is None and kept == on_goal_since(error)
 
 
 def test_nearest_rest_needs_the_rest_pose_on_the_goal():
     twist = forward(0.05)
-    outside = behind(0.05 + CTL.stop_distance + 1e-6)
-    assert rule(END - 1.0, outside, twist, rest_error=0.0) is None
-    turned = behind(0.05, heading_error=CTL.stop_angle + 1e-6)
-    assert rule(END - 1.0, turned, twist, rest_error=0.0) is None
-    assert rule(END - 1.0, behind(0.05, heading_error=CTL.stop_angle - 1e-6), twist, rest_error=0.0) == NEAREST_REST
+    outside = behind(travel(0.05) + CTL.stop_distance + 1e-6)
+    assert rule(END - 1.0, outside, twist, rest_error=on_goal_since(0.0)) is None
+    turned = behind(travel(0.05), heading_error=CTL.stop_angle + 1e-6)
+    assert rule(END - 1.0, turned, twist, rest_error=on_goal_since(0.0)) is None
+    turned = behind(travel(0.05), heading_error=CTL.stop_angle - 1e-6)
+    assert rule(END - 1.0, turned, twist, rest_error=on_goal_since(0.0)) == NEAREST_REST
 
 
 def test_closest_after_end_fires_when_the_rest_error_grows_after_the_end():
-    pose, twist = behind(0.1), forward(0.05)  # rests 5 cm short: never on the goal
-    decision, kept = decide(END + 0.5, pose, twist, rest_error=0.05 - 1e-6)
-    assert decision.rule == CLOSEST_AFTER_END and decision.gain == CTL.k_stop and kept == pytest.approx(0.05)
-    assert rule(END + 0.5, pose, twist, rest_error=kept) is None  # not growing
-    assert rule(END + 0.5, pose, twist, rest_error=0.05 + 1e-6) is None  # still getting closer
-    assert rule(END - 1e-6, pose, twist, rest_error=0.05 - 1e-6) is None  # the reference has not ended
+    pose, twist = behind(travel(0.05) + 0.05), forward(0.05)  # rests 5 cm short: never on the goal
+    least = off_goal_after_end(0.05 - CTL.stop_margin - 1e-6)
+    decision, kept = decide(END + 0.5, pose, twist, rest_error=least)
+    assert decision.rule == CLOSEST_AFTER_END and decision.gain == CTL.k_stop and kept == least
+    assert rule(END + 0.5, pose, twist, rest_error=off_goal_after_end(least.least + 2e-6)) is None  # not grown enough
+    assert rule(END + 0.5, pose, twist, rest_error=off_goal_after_end(0.05 + 1e-6)) is None  # still getting closer
+    assert rule(END - 1e-6, pose, twist, rest_error=Approach(least.least, False, False)) is None  # not ended yet
     assert rule(END + 0.5, pose, twist, rest_error=None) is None
+    # the least before the reference's end does not count: the approach after it starts at the end (circle-fast
+    # ended 24 cm off when it did: its rest pose had been nearer the goal 4 s before the end, far behind it)
+    decision, kept = decide(END + 0.5, pose, twist, rest_error=Approach(0.001, on_goal=False, ended=False))
+    assert decision is None and kept == off_goal_after_end(pytest.approx(0.05))
 
 
 def test_every_rule_has_a_name_of_its_own():
@@ -129,10 +161,10 @@ def test_every_rule_has_a_name_of_its_own():
 
 def test_the_planner_changes_nothing_it_is_given():
     before = copy.deepcopy(PLANNER)
-    for args in [(OVERRUN_AT, behind(1.0), forward(0.1), False, 0.3),
-                 (END - 0.5, behind(0.01), forward(0.05), True, 0.2),
+    for args in [(OVERRUN_AT, behind(1.0), forward(0.1), False, off_goal_after_end(0.3)),
+                 (END - 0.5, behind(0.01), forward(0.05), True, on_goal_since(0.2)),
                  (END, FINAL.copy(), forward(0.001), False, None),
-                 (END + 0.5, behind(0.1), forward(0.05), False, 0.04)]:
+                 (END + 0.5, behind(0.1), forward(0.05), False, off_goal_after_end(0.04))]:
         given = copy.deepcopy(args)
         first = PLANNER.decide(*args)
         for a, b in zip(args, given):
@@ -163,30 +195,76 @@ def test_landing_gain_puts_the_open_loop_stop_on_the_target():
 
 
 def test_stopping_keeps_its_gain_while_the_stop_rests_where_planned():
-    pose, twist = behind(0.3), forward(0.3)
+    pose, twist = behind(travel(0.3)), forward(0.3)
     planned = PLANNER.stopping_gain(pose, twist, 1.0, FINAL)
     assert planned[0] == 1.0 and planned[1] is FINAL  # rests on FINAL as planned: nothing changes
     drift = CTL.stop_replan * 0.9  # just inside: the rest pose 0.9 * stop_replan beyond the plan
-    assert PLANNER.stopping_gain(behind(0.3 - drift), twist, 1.0, FINAL)[0] == 1.0
+    assert PLANNER.stopping_gain(behind(travel(0.3) - drift), twist, 1.0, FINAL)[0] == 1.0
 
 
 def test_stopping_plans_its_gain_again_once_the_rest_drifts_from_the_plan():
     # The base is further on than the plan said (its wheels lag their commands): stop harder, on the goal.
     drift = CTL.stop_replan * 1.1  # just outside
-    gain, rest = PLANNER.stopping_gain(behind(0.3 - drift), forward(0.3), 1.0, FINAL)
-    assert gain == pytest.approx(0.3 / (0.3 - drift), rel=1e-6)
+    gain, rest = PLANNER.stopping_gain(behind(travel(0.3) - drift), forward(0.3), 1.0, FINAL)
+    assert gain == pytest.approx(travel(0.3) / (travel(0.3) - drift), rel=1e-6)
     np.testing.assert_allclose(rest[:2], FINAL[:2], atol=1e-9)
     # Short of the plan: a gain as low as k_stop / 2 lets the base roll on to the goal, no lower.
     gain, _ = PLANNER.stopping_gain(behind(0.5), forward(0.3), 1.0, FINAL)
-    assert gain == pytest.approx(0.6, rel=1e-6)
+    assert gain == pytest.approx(travel(0.3) / 0.5, rel=1e-6)
     gain, rest = PLANNER.stopping_gain(behind(1.0), forward(0.3), 1.0, FINAL)
-    assert gain == pytest.approx(0.5 * CTL.k_stop) and np.hypot(*(rest[:2] - FINAL[:2])) == pytest.approx(0.4)
+    assert gain == pytest.approx(0.5 * CTL.k_stop)
+    assert np.hypot(*(rest[:2] - FINAL[:2])) == pytest.approx(1.0 - travel(0.3, 0.5 * CTL.k_stop))
 
 
 def test_a_replanned_stop_keeps_within_the_deceleration_bound():
     gain, _ = PLANNER.stopping_gain(behind(0.02), forward(0.3), 1.0, FINAL)  # 2 cm to go at 0.3 m/s
     fastest = np.max(PLANNER.kinematics.joint_speeds(forward(0.3)))
     assert gain == pytest.approx(0.49 / fastest)  # as hard as the bound allows, not 15 1/s
+
+
+def test_no_gain_beyond_the_control_rate():
+    """Stopping's speed falls by (1 - K T) a period: beyond K = 1/T it turns round and grows. Near rest the
+    deceleration bound allows any K (duo2's line replanned K = 157 1/s at 3.1 mm/s: 52 violations, 11 cm off)."""
+    slow = forward(1.03 * CTL.stop_speed)
+    gain, _ = PLANNER.stopping_gain(behind(0.01), slow, 1.0, FINAL)  # the rest pose 1 cm from the plan
+    assert 0.5 * CTL.k_stop <= gain <= CTL.rate_hz
+    assert PLANNER.landing(behind(-0.01), slow, CTL.k_stop)[0] <= CTL.rate_hz  # beyond the goal: stop at once
+    assert PLANNER.landing(behind(-0.01), slow, CTL.k_stop)[0] == pytest.approx(CTL.rate_hz)
+
+
+@pytest.mark.parametrize("v, gain", [(0.3, 1.0), (0.3, 3.0), (0.05, 1.0), (0.8, 0.6)])
+def test_the_rest_pose_is_where_the_stopping_steps_end(v, gain):
+    """Stopping's steps, as the tracker takes them: the speed decays by (1 - K T) a period, and Stopping ends at
+    the first step after its first at which every joint is slower than stop_speed. The base has then travelled
+    what rest_pose predicts, to within a step of the tail (it used to be predicted v/K: 2-3 mm too far)."""
+    period = 1.0 / ROBOT.control.rate_hz
+    pose, twist = behind(1.0), np.array([v, 0.0, 0.0])
+    travelled, speed, steps = 0.0, v, 0
+    while steps == 0 or speed >= CTL.stop_speed:
+        travelled += speed * period
+        speed *= 1.0 - gain * period
+        steps += 1
+    rest = PLANNER.rest_pose(pose, twist, gain)
+    assert np.hypot(*(rest[:2] - pose[:2])) == pytest.approx(travelled, abs=CTL.stop_speed * period)
+    assert abs(np.hypot(*(rest[:2] - pose[:2])) - v / gain) > 0.5 * CTL.stop_speed / gain  # not v/K
+
+
+def test_the_landing_weighs_the_heading_with_the_position():
+    """On an arc whose heading reaches the final heading later than its track passes the final position, the
+    landing is the gain with the least distance in (x, y, l theta), l = stop_distance / stop_angle (brute force
+    over a fine grid): neither the nearest position (the old choice) nor the exact heading."""
+    pose, twist = np.array([0.0, 0.0, 0.0]), np.array([0.1, 0.0, 0.2])  # radius 0.5 m
+    on_arc = PLANNER.rest_pose(pose, twist, 1.5)
+    assert PLANNER._k_max(twist) > 2.0
+    final = on_arc + np.array([0.0, 0.0, 0.015])  # its heading 15 mrad further on
+    planner = replace(PLANNER, final_pose=final)
+    gain, rest = planner.landing(pose, twist, 0.5)
+    grid = np.geomspace(0.5, planner.deceleration / planner._fastest_drive(twist), 20001)
+    errors = [planner.landing_error(planner.rest_pose(pose, twist, k)) for k in grid]
+    assert min(errors) - 1e-8 <= planner.landing_error(rest) <= min(errors)
+    assert planner.landing_error(rest) < planner.landing_error(on_arc) - 1e-4
+    assert 0 < np.hypot(*(rest[:2] - final[:2])) < CTL.stop_distance
+    assert 0 < rest[2] - on_arc[2] < 0.015
 
 
 def test_bounded_minimum_is_scipys_bounded_method_to_the_bit():

@@ -14,9 +14,10 @@ from swmrctl.tracker import Tracker
 from conftest import FULL_RUN, PAPER, run_in_sim, shipped_data, write_file, write_yaml
 
 FEASIBLE = ["slalom", "circle-tangent", "circle-inward"]
-# The stop rule that ends each paper trajectory's Moving (the quick slalom's base leads its reference at the end)
-MOVING_ENDED_BY = {"quick-slalom": "turns_back", "slalom": "nearest_rest", "circle-tangent": "nearest_rest",
-                   "circle-inward": "nearest_rest"}
+# The stop rule that ends each paper trajectory's Moving: in the ideal simulator the predicted landing gets better
+# until Algorithm 1 turns the base back in the reference's last second (the quick slalom's base leads its reference)
+MOVING_ENDED_BY = {"quick-slalom": "turns_back", "slalom": "turns_back", "circle-tangent": "turns_back",
+                   "circle-inward": "turns_back"}
 
 
 @lru_cache(maxsize=None)

@@ -31,6 +31,7 @@ control:
   # stop_distance: 0.01      # [m] Moving -> Stopping within this distance of the final pose ...
   # stop_angle: 0.02         # [rad] ... and this heading error ...
   # stop_lead: 4.0           # [s] ... and no earlier than this before the reference ends
+  # stop_margin: 0.0005      # [m] ... once the predicted landing error has risen this far above its least
   # overrun: 5.0             # [s] Stopping is forced this long after the reference ends
   # noicr_gain: 3.0          # [1/s] gain steering the wheels to a configuration with an ICR
   # noicr_tolerance: 0.001   # [rad] NoICR -> Ready when every wheel is this close to its target

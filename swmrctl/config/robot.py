@@ -111,6 +111,7 @@ class ControlConfig(Section):
     stop_distance: In(positive(10.0, "m")) = 0.01  # m: Moving -> Stopping when within this of the final pose ...
     stop_angle: In(positive(math.pi, "rad")) = 0.02  # rad: ... and heading within this
     stop_lead: In(Range(0.0, DURATION.high, "s")) = 4.0  # s: ... and no earlier than this before the reference ends (the open-loop stop takes ~1/k_stop)
+    stop_margin: In(Range(0.0, 1.0, "m")) = 0.0005  # m: Moving ends once the predicted landing error has risen this far above its least
     stop_replan: In(positive(1.0, "m")) = 0.002  # m: Stopping plans K again once its predicted rest drifts this far from the plan
     overrun: In(DURATION) = 5.0  # s: Stopping is forced this long after the reference ends
     noicr_gain: In(positive(100.0, "1/s")) = 3.0  # 1/s: proportional gain of NoICR steering regulation

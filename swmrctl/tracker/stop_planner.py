@@ -1,22 +1,29 @@
 """When Moving ends, and with which gain Stopping decelerates: the stop planner.
 
-Under Stopping's u = -K (v_1S, omega, 0) the twist decays as exp(-K t) at a fixed ICR, so the base
-comes to rest after travelling one twist/K along its current arc: the predicted rest pose is
-integrate_pose(pose, twist, 1/K). The planner compares it with the reference's final pose and
-names the rule that fires (docs/method.md, section 3.2), asked in this order:
+Under Stopping's u = -K (v_1S, omega, 0) the twist decays as exp(-K t) at a fixed ICR, and Stopping ends
+once every joint is slower than `stop_speed`: the base comes to rest after travelling twist/K along its
+current arc, less the tail below stop_speed, so the predicted rest pose is integrate_pose(pose, twist,
+(1 - stop_speed / the fastest joint's speed) / K) (`rest_pose`). The rest pose is compared with the
+reference's final pose as a pose: the *landing error* is the distance in (x, y, l theta), l =
+stop_distance / stop_angle (`landing_error`), and at every step the planner takes the gain K in
+[k_stop, the deceleration bound] whose rest pose has the least landing error (`landing_gain`). It is *on
+the goal* when within `stop_distance` and `stop_angle` of the final pose. The planner names the rule that
+fires (docs/method.md, section 3.2), asked in this order:
 
-overrun            the reference time is beyond its duration + `overrun`
+overrun            the reference time is beyond its duration + `overrun` (K = k_stop)
 (nothing else is asked before duration - `stop_lead`)
-turns_back         the state trajectory turns back, and some gain K >= k_stop lands the rest pose
-                   within `stop_distance` and `stop_angle` of the final pose (K is that gain)
-at_rest_on_goal    the rest pose is within those thresholds, the reference has ended and every joint
-                   is slower than `stop_speed`: the NMPC has brought the base to rest there
-nearest_rest       the rest pose is within the thresholds and no closer than at the previous step
-closest_after_end  the reference has ended, the rest pose is outside the thresholds and farther than
-                   at the previous step (the sign constraints keep the base moving: it gets no closer)
+turns_back         the state trajectory turns back, and the landing rest pose is on the goal
+at_rest_on_goal    the rest pose is on the goal, the reference has ended and every joint is slower than
+                   `stop_speed`: the NMPC has brought the base to rest there
+nearest_rest       the rest pose is on the goal and its landing error has risen `stop_margin` above the
+                   least it has been since it came on the goal (measurement noise makes it jitter)
+closest_after_end  the reference has ended, the rest pose is not on the goal and its landing error has
+                   risen `stop_margin` above the least since (the sign constraints keep the base moving)
 
-The planner is pure: it keeps nothing between steps. The caller keeps the predicted rest error it
-returns and hands it back at the next step.
+K never exceeds the control rate 1/T: Stopping's speed falls by (1 - K T) a period.
+
+The planner is pure: it keeps nothing between steps. The caller keeps the `Approach` it returns (the
+least landing error of the current approach) and hands it back at the next step.
 """
 
 from __future__ import annotations
@@ -44,6 +51,26 @@ class StopDecision:
 
 
 @dataclass(frozen=True)
+class Approach:
+    """How the predicted landing has gone since the rest pose came on the goal, or since the reference ended
+    (with the rest pose off it): the least landing error of that stretch."""
+
+    least: float  # m
+    on_goal: bool
+    ended: bool
+
+    def risen(self, error: float, on_goal: bool, ended: bool, margin: float) -> bool:
+        """Within the same stretch, `error` is `margin` or more above the least."""
+        return (on_goal, ended) == (self.on_goal, self.ended) and error >= self.least + margin
+
+    def then(self, error: float, on_goal: bool, ended: bool) -> Approach:
+        """This approach after a step with landing error `error`."""
+        if (on_goal, ended) != (self.on_goal, self.ended):
+            return Approach(error, on_goal, ended)
+        return Approach(min(self.least, error), on_goal, ended)
+
+
+@dataclass(frozen=True)
 class StopPlanner:
     """The stop rules of one run: the robot's kinematics and settings, the reference's end."""
 
@@ -54,72 +81,102 @@ class StopPlanner:
     deceleration: float  # what Stopping may ask of any wheel's drive [m/s^2] (the bound, shrunk)
 
     def decide(
-        self, tau: float, pose: np.ndarray, twist: np.ndarray, turns_back: bool, rest_error: float | None
-    ) -> tuple[StopDecision | None, float | None]:
-        """(the decision, or None to stay in Moving; the predicted rest error to keep for the next step).
+        self, tau: float, pose: np.ndarray, twist: np.ndarray, turns_back: bool, approach: Approach | None
+    ) -> tuple[StopDecision | None, Approach | None]:
+        """(the decision, or None to stay in Moving; the approach to keep for the next step).
 
         tau: time in the reference [s]; pose: the measured pose; twist: the body twist of the estimated
         (beta_1, v_1S, omega); turns_back: the state trajectory reverses wheel 1 within the horizon;
-        rest_error: what the previous step returned (None: not yet predicted).
+        approach: what the previous step returned (None: not yet predicted).
         """
         ctl = self.control
         k_stop = ctl.k_stop
         if tau >= self.duration + ctl.overrun:
-            return StopDecision(OVERRUN, k_stop), rest_error
+            return StopDecision(OVERRUN, k_stop), approach
         if tau < self.duration - ctl.stop_lead:
-            return None, rest_error
-        final = self.final_pose
+            return None, approach
         if turns_back:
             gain = self.turn_back_gain(pose, twist)
             if gain is not None:
-                return StopDecision(TURNS_BACK, gain), rest_error
-        rest = integrate_pose(pose, twist, 1.0 / k_stop)
-        error = float(np.hypot(*(rest[:2] - final[:2])))
-        previous = rest_error
-        if self._on_goal(error, rest):
-            if tau >= self.duration and np.max(self.kinematics.joint_speeds(twist)) < ctl.stop_speed:
-                return StopDecision(AT_REST_ON_GOAL, k_stop), error
-            if previous is not None and error >= previous:
-                return StopDecision(NEAREST_REST, k_stop), error
-            return None, error
-        if tau >= self.duration and previous is not None and error > previous:
-            return StopDecision(CLOSEST_AFTER_END, k_stop), error
-        return None, error
+                return StopDecision(TURNS_BACK, gain), approach
+        gain, rest = self.landing(pose, twist, k_stop)
+        error = self.landing_error(rest)
+        on_goal, ended = self.on_goal(rest), tau >= self.duration
+        risen = approach is not None and approach.risen(error, on_goal, ended, ctl.stop_margin)
+        kept = Approach(error, on_goal, ended) if approach is None else approach.then(error, on_goal, ended)
+        if on_goal:
+            if ended and np.max(self.kinematics.joint_speeds(twist)) < ctl.stop_speed:
+                return StopDecision(AT_REST_ON_GOAL, gain), kept
+            if risen:
+                return StopDecision(NEAREST_REST, gain), kept
+            return None, kept
+        if ended and risen:
+            return StopDecision(CLOSEST_AFTER_END, gain), kept
+        return None, kept
 
     def stopping_gain(self, pose: np.ndarray, twist: np.ndarray, gain: float,
                       planned_rest: np.ndarray | None) -> tuple[float, np.ndarray]:
         """Stopping's gain at one of its steps, and the rest pose it now plans: (K, rest pose).
 
-        The open-loop stop with K rests at integrate_pose(pose, twist, 1/K). While that stays within
-        `stop_replan` of `planned_rest` (the rest pose planned so far; None: none yet, this one), K is kept: the world moves as the
-        tracker's model says. Once it drifts further (the wheels lag their commands, odometry corrects the
-        estimate of v_1S and omega), K is planned again from the measured pose: the K in [k_stop / 2, the
-        deceleration bound] whose stop from here rests nearest the final pose.
+        The open-loop stop with K rests at rest_pose(pose, twist, K). While that stays within `stop_replan` of
+        `planned_rest` (the rest pose planned so far; None: none yet, this one), K is kept: the world moves as
+        the tracker's model says. Once it drifts further (the wheels slip or do not follow their commands), K is
+        planned again from the measured pose: the K in [k_stop / 2, the deceleration bound] whose stop from
+        here lands nearest the final pose.
         """
-        rest = integrate_pose(pose, twist, 1.0 / gain)
+        rest = self.rest_pose(pose, twist, gain)
         if planned_rest is None:
             return gain, rest
         if math.hypot(rest[0] - planned_rest[0], rest[1] - planned_rest[1]) <= self.control.stop_replan:
             return gain, planned_rest
-        k_max = self._k_max(twist)
-        if not math.isfinite(k_max):  # at rest: nothing left to plan
+        if self._tail(twist) <= 0.0:  # slower than stop_speed: Stopping ends here, nothing left to plan
             return gain, rest
-        k_min = 0.5 * self.control.k_stop
-        return landing_gain(pose, twist, self.final_pose[:2], k_min, max(k_min, k_max))
+        return self.landing(pose, twist, 0.5 * self.control.k_stop)
+
+    def rest_pose(self, pose: np.ndarray, twist: np.ndarray, gain: float) -> np.ndarray:
+        """Where Stopping with gain K brings the base to rest from `pose` at `twist`: it travels twist/K along
+        its arc less the tail below stop_speed, at which Stopping ends (rule at_rest)."""
+        return integrate_pose(pose, twist, self._tail(twist) / gain)
+
+    def landing(self, pose: np.ndarray, twist: np.ndarray, k_min: float) -> tuple[float, np.ndarray]:
+        """(K, rest pose): the gain K in [k_min, K_max] (_k_max) whose stop rests with the least landing error;
+        k_min when Stopping would end at once."""
+        tail = self._tail(twist)
+        if tail <= 0.0:  # slower than stop_speed: Stopping would end at once, the base rests here
+            return k_min, np.array(pose, dtype=float)
+        k_max = max(k_min, self._k_max(twist))
+        return landing_gain(pose, twist, self.final_pose, k_min, k_max, self._heading_weight(), tail)
+
+    def landing_error(self, rest: np.ndarray) -> float:
+        """The distance of a rest pose from the final pose in (x, y, l theta), l = stop_distance / stop_angle."""
+        final = self.final_pose
+        return math.hypot(rest[0] - final[0], rest[1] - final[1],
+                          self._heading_weight() * math.remainder(rest[2] - final[2], 2.0 * math.pi))
+
+    def _heading_weight(self) -> float:
+        """l [m/rad]: a heading error of stop_angle weighs as much as a position error of stop_distance."""
+        return self.control.stop_distance / self.control.stop_angle
+
+    def _tail(self, twist: np.ndarray) -> float:
+        """The fraction of twist/K that Stopping travels before every joint is slower than stop_speed
+        (the speeds decay alike, so: 1 - stop_speed / the fastest joint's speed; 0 at or below it)."""
+        fastest = float(np.max(self.kinematics.joint_speeds(twist)))
+        return max(0.0, 1.0 - self.control.stop_speed / fastest) if fastest > 0 else 0.0
 
     def _k_max(self, twist: np.ndarray) -> float:
-        """The largest K under which no wheel's drive (and no joint) decelerates faster than `deceleration`:
-        all of them decay as exp(-K t); inf at rest."""
-        fastest = self._fastest_drive(twist)
-        return self.deceleration / fastest if fastest > 0 else math.inf
+        """The largest K under which no wheel's drive (and no joint) decelerates faster than `deceleration` (all
+        of them decay as exp(-K t)), and at most the control rate: Stopping's speed falls by (1 - K T) a period,
+        which a larger K would turn round (it did: K = 157 1/s, 45 m/s^2, near rest)."""
+        return self.safe_gain(twist, self.control.rate_hz)
 
-    def _on_goal(self, error: float, rest: np.ndarray) -> bool:
-        """A rest pose `error` away from the final pose is within stop_distance and stop_angle of it."""
-        ctl = self.control
-        return error <= ctl.stop_distance and abs(wrap_angle(rest[2] - self.final_pose[2])) <= ctl.stop_angle
+    def on_goal(self, rest: np.ndarray) -> bool:
+        """A rest pose within stop_distance and stop_angle of the final pose."""
+        ctl, final = self.control, self.final_pose
+        return (math.hypot(rest[0] - final[0], rest[1] - final[1]) <= ctl.stop_distance
+                and abs(wrap_angle(rest[2] - final[2])) <= ctl.stop_angle)
 
     def turn_back_gain(self, pose: np.ndarray, twist: np.ndarray) -> float | None:
-        """The gain K >= k_stop whose open-loop stop comes to rest nearest the final pose, if it is close enough.
+        """The gain K >= k_stop whose open-loop stop lands nearest the final pose, if it lands on the goal.
 
         Asked when Algorithm 1's state trajectory reverses wheel 1 within the horizon: near the end
         of a reference that the base does not follow exactly, its feedback asks the base to turn back
@@ -136,11 +193,8 @@ class StopPlanner:
         reach = math.hypot(twist[0], twist[1]) / k_min  # the longest stop: the arc is no longer than this
         if math.hypot(pose[0] - final[0], pose[1] - final[1]) > reach + self.control.stop_distance:
             return None  # far from the final pose: no search on every step of a long turn-back
-        fastest = self._fastest_drive(twist)
-        k_max = max(k_min, self.deceleration / fastest) if fastest > 0 else k_min
-        gain, rest = landing_gain(pose, twist, final[:2], k_min, k_max)
-        error = float(np.hypot(*(rest[:2] - final[:2])))
-        return gain if self._on_goal(error, rest) else None
+        gain, rest = self.landing(pose, twist, k_min)
+        return gain if self.on_goal(rest) else None
 
     def _fastest_drive(self, twist: np.ndarray) -> float:
         """A bound on every wheel's |v_iW| under the twist: |v_iS + d omega| <= |p_dot_iS| + d |omega|."""
@@ -157,18 +211,23 @@ class StopPlanner:
 
 
 def landing_gain(
-    pose: np.ndarray, twist: np.ndarray, target_xy: np.ndarray, k_min: float, k_max: float
+    pose: np.ndarray, twist: np.ndarray, target: np.ndarray, k_min: float, k_max: float,
+    heading_weight: float = 0.0, tail: float = 1.0,
 ) -> tuple[float, np.ndarray]:
-    """Gain K in [k_min, k_max] whose open-loop stop comes to rest nearest target_xy; (K, rest pose).
+    """Gain K in [k_min, k_max] whose open-loop stop comes to rest nearest `target`; (K, rest pose).
 
     Under u = -K (v_1S, omega, 0) the twist decays as exp(-K t) at a fixed ICR, so the base comes to
-    rest after travelling one twist/K along its current arc: the rest pose is integrate_pose(pose,
-    twist, h) with h = 1/K. The distance to the target is searched over h on a grid, then refined
+    rest after travelling `tail` times twist/K along its current arc: the rest pose is integrate_pose(pose,
+    twist, tail h) with h = 1/K. The distance to the target, (x, y) or with heading_weight > 0 (x, y,
+    heading_weight theta) of the target pose (x, y, theta), is searched over h on a grid, then refined
     between the best point's neighbours.
     """
     def distance(h: float) -> float:
-        rest = integrate_pose(pose, twist, h)
-        return math.hypot(rest[0] - target_xy[0], rest[1] - target_xy[1])
+        rest = integrate_pose(pose, twist, tail * h)
+        if heading_weight:
+            return math.hypot(rest[0] - target[0], rest[1] - target[1],
+                              heading_weight * math.remainder(rest[2] - target[2], 2.0 * math.pi))
+        return math.hypot(rest[0] - target[0], rest[1] - target[1])
 
     h = np.geomspace(1.0 / k_max, 1.0 / k_min, 17) if k_max > k_min else np.array([1.0 / k_min])
     d = [distance(x) for x in h]
@@ -179,7 +238,7 @@ def landing_gain(
         x, fx = bounded_minimum(distance, float(lo), float(hi), xatol=1e-9)
         if fx < d[i]:
             best_h = x
-    return 1.0 / best_h, integrate_pose(pose, twist, best_h)
+    return 1.0 / best_h, integrate_pose(pose, twist, tail * best_h)
 
 
 def bounded_minimum(f, a: float, b: float, xatol: float, max_evaluations: int = 500) -> tuple[float, float]:

@@ -26,7 +26,7 @@ from ..baselines.dfl import StateTrajectoryLaw
 from ..baselines.kinematic import TwistFollower
 from ..controller import Controller
 from ..interfaces import Measurement, State, WheelCommand
-from ..kinematics import integrate_pose, wrap_angle
+from ..kinematics import wrap_angle
 from ..reference_table import TabulatedReference
 from ..trajectory import Reference
 from . import fsm
@@ -99,7 +99,7 @@ class Tracker:
         self.beta_set: np.ndarray | None = None
         self.kappa = 0.0  # the open-loop phase's curvature
         self.a_sign = 1.0  # Starting accelerates v_1S by a_sign * a_init
-        self.rest_error: float | None = None  # the stop planner's predicted rest error at the last step
+        self.rest_error = None  # the stop planner's Approach at the last step: how its predicted landing has gone
         self.stop_gain = self.ctl.k_stop  # K of the current (or last) Stopping phase
         self.stop_rest: np.ndarray | None = None  # the rest pose Stopping plans to come to
         self.stopping_steps = 0  # Stopping steps taken in the current Stopping phase
@@ -139,9 +139,10 @@ class Tracker:
 
     def icr_twist(self, beta: np.ndarray, pose: np.ndarray | None = None) -> np.ndarray:
         """The wheels' ICR as a unit body twist: of those they admit (two wheels on one line of axes admit every
-        point of it), the one nearest the direction the reference leaves its start in, seen from `pose` (default:
-        the reference's start pose)."""
+        point of it), the one nearest a translation the way the reference leaves its start, seen from `pose`
+        (default: the reference's start pose)."""
         toward = self._reference_twist_body(self.ref.start_pose() if pose is None else pose)
+        toward[2] = 0.0
         return self.kinematics.icr_twist_toward(beta, toward, self.ctl.icr_tolerance)
 
     def in_start_configuration(self, meas: Measurement) -> bool:
@@ -217,7 +218,7 @@ class Tracker:
             step.events.append(f"stop gain K = {gain:.2f} 1/s")
         self.held_beta = step.meas.beta.copy()
         self.kappa = self.estimate.curvature()
-        self.stop_rest = integrate_pose(step.meas.pose, self.estimate.twist(self.held_beta[0]), 1.0 / gain)
+        self.stop_rest = self.planner.rest_pose(step.meas.pose, self.estimate.twist(self.held_beta[0]), gain)
         self.stopping_steps = 0  # the exit rule is asked from the next step on
 
     # ------------------------------------------------------------------ the step
