@@ -54,6 +54,26 @@ class Step:
     result: Any = None  # the backend's NmpcResult
 
 
+@dataclass
+class StepInfo:
+    """What one control step reports (a row of the run's log)."""
+
+    state: State
+    chi: np.ndarray  # (x, y, theta, beta_1, v_1S, omega) estimate at the step
+    u: np.ndarray  # (a, a_omega, omega_1) applied over the step
+    joint_speed: np.ndarray  # v_iS of every wheel
+    ref_pose: np.ndarray  # reference pose at this step's time
+    kappa: float  # curvature of the wheel configuration (nan: no ICR)
+    stg_ms: float = float("nan")
+    linearise_ms: float = float("nan")
+    solve_ms: float = float("nan")
+    slack: float = 0.0
+    solver_ok: bool = True
+    fallback: bool = False
+    events: list[str] = field(default_factory=list)
+    rules: list[str] = field(default_factory=list)  # the FSM rules fired in this step
+
+
 Guard = Callable[[Any, Step], bool]  # (the Tracker, the step)
 Action = Callable[[Any, Step], None]
 

@@ -9,15 +9,14 @@ Stopping  decelerate open loop along the fixed ICR, u = (-K v_1S, -K omega, 0), 
           speed is below stop_speed -> Ready (the run is over)
 
 When the state changes is the FSM's (its rule table, fsm.rule_table), when Moving ends the stop planner's,
-v_1S and omega the estimator's (ReducedState). This class holds the run's state and says what each state
-commands. Who is in charge in Moving is chosen once, when the tracker is made (`moving`): the NMPC, the
+v_1S and omega the estimator's (ReducedState); what the open-loop states command is open_loop's, what Moving
+commands closed_loop's. This class holds the run's state, answers the FSM's guards, runs its actions and
+steps it. Who is in charge in Moving is chosen once, when the tracker is made (`moving`): the NMPC, the
 state trajectory alone (baselines.dfl) or a twist follower (baselines.kinematic), each with its rule table.
 The tracker knows nothing of the target.
 """
 
 from __future__ import annotations
-
-from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -26,32 +25,15 @@ from ..baselines.dfl import StateTrajectoryLaw
 from ..baselines.kinematic import TwistFollower
 from ..controller import Controller
 from ..interfaces import Measurement, State, WheelCommand
-from ..kinematics import integrate_pose, wrap_angle
+from ..kinematics import integrate_pose
 from ..reference_table import TabulatedReference
 from ..trajectory import Reference
-from . import fsm
+from . import closed_loop, fsm, open_loop
+from .fsm import StepInfo
 from .reduced_state import ReducedState
 from .stop_planner import StopDecision, StopPlanner
 
 ODOMETRY_STATES = (State.STARTING, State.MOVING, State.STOPPING)  # the base moves: odometry corrects the estimate
-
-
-@dataclass
-class StepInfo:
-    state: State
-    chi: np.ndarray  # (x, y, theta, beta_1, v_1S, omega) estimate at the step
-    u: np.ndarray  # (a, a_omega, omega_1) applied over the step
-    joint_speed: np.ndarray  # v_iS of every wheel
-    ref_pose: np.ndarray  # reference pose at this step's time
-    kappa: float  # curvature of the wheel configuration (nan: no ICR)
-    stg_ms: float = float("nan")
-    linearise_ms: float = float("nan")
-    solve_ms: float = float("nan")
-    slack: float = 0.0
-    solver_ok: bool = True
-    fallback: bool = False
-    events: list[str] = field(default_factory=list)
-    rules: list[str] = field(default_factory=list)  # the FSM rules fired in this step
 
 
 class Tracker:
@@ -82,11 +64,11 @@ class Tracker:
         self.estimate = ReducedState(self.kinematics, self.period)
         self._node_times = controller.ocp.settings.dt * np.arange(controller.ocp.N + 1)
         self._commands = {
-            State.NOICR: self._noicr_command,
-            State.READY: self._ready_command,
-            State.STARTING: self._starting_command,
-            State.MOVING: self._following_command if moving == "kinematic" else self._moving_command,
-            State.STOPPING: self._stopping_command,
+            State.NOICR: open_loop.noicr_command,
+            State.READY: open_loop.ready_command,
+            State.STARTING: open_loop.starting_command,
+            State.MOVING: closed_loop.following_command if moving == "kinematic" else closed_loop.nmpc_command,
+            State.STOPPING: open_loop.stopping_command,
         }
         # what solves a prepared Moving step: the NMPC, or Algorithm 1's first input alone
         self.law = StateTrajectoryLaw(controller.ocp) if moving == "dfl" else controller.nmpc
@@ -114,24 +96,9 @@ class Tracker:
     def reference_time(self, t: float) -> float:
         return 0.0 if self.t_start is None else t - self.t_start
 
-    def _reference_twist_body(self, pose: np.ndarray) -> np.ndarray:
-        """Direction in which the reference leaves its start, in the robot's body frame."""
-        d = self.ref.start_direction()
-        c, s = np.cos(pose[2]), np.sin(pose[2])
-        return np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1], d[2]])
-
     def start_configuration(self, pose: np.ndarray, beta_now: np.ndarray) -> np.ndarray:
         """Wheel angles realising the reference's ICR at its start, each the nearest (mod pi) to now."""
-        twist = self._reference_twist_body(pose)
-        joint = self.kinematics.joint_velocities(twist)
-        if self.kinematics.icr_on_joint(twist):
-            # The reference's ICR sits on a steering joint, so that wheel could never start
-            # rolling: start by translating along the reference's direction instead.
-            twist = np.array([twist[0], twist[1], 0.0]) if np.hypot(twist[0], twist[1]) > 1e-9 else np.array([1.0, 0, 0])
-            joint = self.kinematics.joint_velocities(twist)
-        angles = np.arctan2(joint[:, 1], joint[:, 0])
-        # A wheel may roll either way: pick the branch (mod pi) that needs the least steering.
-        return beta_now + wrap_angle(2 * (angles - beta_now)) / 2
+        return open_loop.start_configuration(self.kinematics, self.ref, pose, beta_now)
 
     def has_icr(self, beta: np.ndarray) -> bool:
         return self.kinematics.has_icr(beta, self.c.icr_tolerance)
@@ -150,7 +117,7 @@ class Tracker:
 
     def open_loop_speeds(self) -> np.ndarray:
         """v_iS of every wheel, rolling along the held steering with the estimated v_1S and omega."""
-        return self._open_loop_command(self.held_beta)[1]
+        return open_loop.fixed_icr_command(self, self.held_beta)[1]
 
     def stop_decision(self, step: fsm.Step) -> StopDecision | None:
         """The stop planner's decision at a Moving step (the NMPC's problem is prepared first: it says
@@ -158,7 +125,7 @@ class Tracker:
         if step.prepared is None:
             meas = step.meas
             step.tau = tau = self.reference_time(meas.t)
-            step.chi = self._chi(meas)
+            step.chi = self.chi(meas)
             step.prepared = self.c.nmpc.prepare_step(step.chi, *self.ref.node_data(tau + self._node_times))
             twist = self.estimate.twist(meas.beta[0])
             step.stop, self.rest_error = self.planner.decide(tau, meas.pose, twist, step.prepared.turns_back,
@@ -197,7 +164,7 @@ class Tracker:
     def prepare_start(self, meas: Measurement) -> None:
         """Ready -> Starting: accelerate the way the reference moves (rotation weighed by the robot's size)."""
         twist, _ = self.kinematics.icr_twist(meas.beta)
-        ref = self._reference_twist_body(meas.pose)
+        ref = open_loop.reference_twist_body(self.ref, meas.pose)
         weights = np.array([1.0, 1.0, self.c.size**2])
         self.a_sign = 1.0 if float(np.sum(weights * twist * ref)) >= 0 else -1.0
         v1 = self.kinematics.v1s(twist, meas.beta[0])
@@ -224,99 +191,16 @@ class Tracker:
         return fsm.run_step(self, fsm.Step(meas))
 
     def command(self, step: fsm.Step) -> tuple[WheelCommand, StepInfo]:
-        """What the current state commands for this step."""
-        return self._commands[self.state](step)
+        """What the current state commands for this step (open_loop's or closed_loop's command)."""
+        return self._commands[self.state](self, step)
 
-    def _chi(self, meas: Measurement) -> np.ndarray:
+    def chi(self, meas: Measurement) -> np.ndarray:
+        """The reduced state (x, y, theta, beta_1, v_1S, omega): the measured pose and beta_1, the estimate."""
         return np.array([meas.pose[0], meas.pose[1], meas.pose[2], meas.beta[0], self.estimate.v, self.estimate.omega])
 
-    def _info(self, state: State, step: fsm.Step, u, speed, kappa: float) -> StepInfo:
+    def step_info(self, state: State, step: fsm.Step, u, speed, kappa: float) -> StepInfo:
+        """The step's report, the reference sampled at the step's time."""
         meas = step.meas
         ref_pose = self.ref.sample(self.reference_time(meas.t))[0]
-        return StepInfo(state, self._chi(meas), np.asarray(u, float), np.asarray(speed, float), ref_pose, kappa,
+        return StepInfo(state, self.chi(meas), np.asarray(u, float), np.asarray(speed, float), ref_pose, kappa,
                         events=step.events, rules=step.rules)
-
-    def _open_loop_command(self, beta: np.ndarray) -> tuple[WheelCommand, np.ndarray]:
-        """Wheel commands at a fixed ICR: steering held, each wheel rolling with its joint's speed."""
-        twist = self.estimate.twist(beta[0])
-        drive, speed = self.kinematics.drive_velocities(twist, beta)
-        return WheelCommand(beta.copy(), np.zeros(self.n), drive), speed
-
-    def _noicr_command(self, step: fsm.Step):
-        meas = step.meas
-        if self.noicr_target is None:
-            self.noicr_target = self.start_configuration(meas.pose, meas.beta)
-        error = self.noicr_target - meas.beta
-        if np.max(np.abs(error)) <= self.ctl.noicr_tolerance:
-            rates = error / self.period  # the last step lands exactly on the target configuration
-            self.landed = True
-        else:
-            rates = self.ctl.noicr_gain * error
-        rates = np.clip(rates, self.steer_lo, self.steer_hi)
-        # Base at rest: each wheel centre circles its joint, v_iW = d * omega_i (Sect. II-B).
-        cmd = WheelCommand(meas.beta.copy(), rates, self.kinematics.d * rates)
-        return cmd, self._info(State.NOICR, step, np.zeros(3), np.zeros(self.n), float("nan"))
-
-    def _ready_command(self, step: fsm.Step):
-        beta = step.meas.beta
-        info = self._info(State.READY, step, np.zeros(3), np.zeros(self.n), self.kinematics.curvature(beta))
-        return WheelCommand.rest(beta), info
-
-    def _starting_command(self, step: fsm.Step):
-        cmd, speed = self._open_loop_command(self.held_beta)
-        a = self.a_sign * self.ctl.a_init
-        u = np.array([a, a * self.kappa, 0.0])
-        info = self._info(State.STARTING, step, u, speed, self.kappa)
-        self.estimate.integrate(u)
-        return cmd, info
-
-    def _moving_command(self, step: fsm.Step):
-        """The NMPC's first input as wheel commands, each coordinated wheel steered back onto its angle."""
-        result = self.nmpc_result(step)
-        fallback = not result.ok
-        if fallback:
-            self.fallback_steps += 1
-        u, chi = result.u0, step.chi
-        # The coordinated wheels are commanded from their set-points, not from their measured angles: at low
-        # joint speed the coordinated angles are ill-conditioned in (v_1S, omega), and commanding them (or
-        # the measured angles they moved the wheels to) closed a loop through odometry that made the
-        # steering chatter. A set-point moves only by its commanded (clamped) rate, so it cannot jump.
-        self.beta_set[0] = step.meas.beta[0]
-        beta, rates, drive, speed = self.c.moving_commands(chi, u, self.c.nmpc.signs, self.beta_set)
-        lo, hi = self.robot.bounds.steer_velocity
-        self.beta_set = beta + self.period * np.clip(rates, lo, hi)
-        cmd = WheelCommand(beta, rates, drive)
-        info = StepInfo(
-            State.MOVING, chi, u, speed, result.ref_pose, self.estimate.curvature(),
-            stg_ms=result.stg_ms, linearise_ms=result.linearise_ms, solve_ms=result.solve_ms,
-            slack=result.slack_max, solver_ok=result.ok, fallback=fallback, events=step.events, rules=step.rules,
-        )
-        self.estimate.integrate(u)
-        self.c.nmpc.advance()
-        return cmd, info
-
-    def _following_command(self, step: fsm.Step):
-        """The kinematic baseline's command; v_1S and omega of the estimate follow the commanded twist."""
-        meas = step.meas
-        ref_pose, ref_velocity, _ = self.ref.sample(self.reference_time(meas.t))
-        out = self.follower.step(meas.pose, meas.beta, ref_pose, ref_velocity)
-        est = self.estimate
-        omega_before = est.omega
-        est.v, est.omega = self.kinematics.v1s(out.twist, float(meas.beta[0])), float(out.twist[2])
-        est.applied = (est.v, est.omega)  # what odometry measures next
-        # u as the paper's (a, a_omega, omega_1): the largest drive acceleration, omega's rate, wheel 1's rate
-        u = np.array([out.drive_acceleration, (est.omega - omega_before) / self.period, out.command.steer_rate[0]])
-        info = StepInfo(State.MOVING, self._chi(meas), u, out.joint_speed, ref_pose, self.kinematics.curvature(meas.beta),
-                        events=step.events, rules=step.rules)
-        return out.command, info
-
-    def _stopping_command(self, step: fsm.Step):
-        cmd, speed = self._open_loop_command(self.held_beta)
-        est = self.estimate
-        self.stop_gain, self.stop_rest = self.planner.stopping_gain(step.meas.pose, est.twist(self.held_beta[0]),
-                                                                    self.stop_gain, self.stop_rest)
-        u = np.array([-self.stop_gain * est.v, -self.stop_gain * est.omega, 0.0])
-        info = self._info(State.STOPPING, step, u, speed, self.kappa)
-        est.integrate(u)
-        self.stopping_steps += 1
-        return cmd, info
