@@ -10,6 +10,7 @@ from scipy import sparse
 
 from swmrctl.compiled import fast
 from swmrctl.ocp import OCP
+from swmrctl.ocp_qp import gauss_newton_qp
 
 from .base import Backend, Solution
 
@@ -22,7 +23,7 @@ class ClarabelRti(Backend):
 
     def __init__(self, ocp: OCP):
         super().__init__(ocp)
-        self.layout = ocp.gauss_newton_qp()
+        self.layout = gauss_newton_qp(ocp)
         self._qp = fast(self.layout.function)  # compiled once per OCP, called through buffers
         self._solver = None
         self.settings = clarabel.DefaultSettings()
