@@ -1,6 +1,7 @@
 """One DDS test's bus, for the tests of the ROS targets (test_mpo700.py, test_ros2_control.py): its own domain id
 (drawn at random per run) and namespace, so that concurrent runs on one machine do not hear each other; spies on
 topics, writers, the processes it starts (a fake robot, `swmrctl track`, an rclpy node of the ROS test venv).
+And the tests both targets run alike (target_tests).
 
 Importing it sets CYCLONEDDS_URI to the loopback configuration of dds_loopback.py, before any participant exists;
 every process it starts gets it too.
@@ -18,7 +19,9 @@ import sys
 import threading
 import time
 from pathlib import Path
+from typing import Callable
 
+import pytest
 from dds_loopback import LOOPBACK, REPO, ROS_PYTHON, ros_node_env
 
 os.environ["CYCLONEDDS_URI"] = LOOPBACK  # Cyclone reads it when this process creates its first domain
@@ -68,6 +71,27 @@ def run_baseline(bus, controller: str, trajectory: Path) -> dict:
     moving = ["Moving"] if controller == "kinematic" else ["Starting", "Moving", "Stopping"]
     assert summary["fsm_states"] == ["Ready", "NoICR", "Ready", *moving, "Ready"]
     return summary
+
+
+def target_tests(trajectory: Callable[[Path], Path]) -> tuple[Callable, Callable]:
+    """The tests every ROS target's file runs against its fake robot (the file's `bus` fixture), for the file to
+    bind to names of its own that begin with test_:
+
+    - each baseline controller tracks `trajectory(folder)` from wheels that stand off its start (run_baseline);
+    - a real ROS 2 node hears the run's odometry and /tf (skipped without the ROS test venv).
+    """
+
+    @pytest.mark.parametrize("controller", ["kinematic", "dfl"])
+    def each_baseline(bus, controller):
+        """--controller on the target: the same run folder, the wheels steered into the start configuration first."""
+        summary = run_baseline(bus, controller, trajectory(bus.tmp))
+        assert summary["tracking"]["e_p_max"] < 0.05 and summary["final"]["e_p"] < 0.02
+
+    @pytest.mark.skipif(not ROS_PYTHON.exists(), reason=NO_ROS)
+    def odometry_and_tf_heard(bus):
+        assert_odometry_is_the_run(bus.odometry_heard_during_a_run(), bus.tmp / "run", bus.namespace)
+
+    return each_baseline, odometry_and_tf_heard
 
 
 def wait_until(condition, timeout: float) -> None:

@@ -23,7 +23,7 @@ import pytest
 pytest.importorskip("cyclonedds")
 
 from dds_bus import (  # noqa: E402  (sets CYCLONEDDS_URI)
-    NO_ROS, Bus, Spy, assert_dry_run_table, assert_odometry_is_the_run, run_baseline, wait_until,
+    NO_ROS, Bus, Spy, assert_dry_run_table, target_tests, wait_until,
 )
 from dds_loopback import FASTDDS_LOOPBACK, ROS_PYTHON  # noqa: E402
 
@@ -43,6 +43,7 @@ from swmrctl.errors import RunFailed  # noqa: E402
 from swmrctl.run import run_loop  # noqa: E402
 
 from conftest import FULL_RUN, ROOT, edited, invoke, shipped_text, write_file  # noqa: E402
+from test_baselines import short_line  # noqa: E402
 
 ROBOT = load_robot("mpo700")
 JOINTS = [name for w in ROBOT.hardware.wheels for name in (w.drive.joint, w.steer.joint)]
@@ -158,18 +159,9 @@ def test_line_from_parallel_wheels_against_the_fake_drive(bus):
     assert summary["final"]["e_p"] < 0.02
 
 
-@pytest.mark.parametrize("controller", ["kinematic", "dfl"])
-def test_each_baseline_against_the_fake_drive(bus, controller):
-    """--controller on the robot: the same run folder, the wheels steered into the start configuration first."""
-    from test_baselines import short_line
-
-    summary = run_baseline(bus, controller, short_line(bus.tmp))
-    assert summary["tracking"]["e_p_max"] < 0.05 and summary["final"]["e_p"] < 0.02
-
-
-@pytest.mark.skipif(not ROS_PYTHON.exists(), reason=NO_ROS)
-def test_a_ros2_node_hears_odometry_and_tf_during_a_run(bus):
-    assert_odometry_is_the_run(bus.odometry_heard_during_a_run(), bus.tmp / "run", bus.namespace)
+# each baseline along a short line; the odometry and /tf a ROS 2 node hears (dds_bus.target_tests)
+test_each_baseline_against_the_fake_drive, test_a_ros2_node_hears_odometry_and_tf_during_a_run = \
+    target_tests(short_line)
 
 
 # --------------------------------------------------------------------------------------------- safety
@@ -349,8 +341,7 @@ def test_fake_drive_rejects_malformed_commands(bus):
 
 
 
-@pytest.mark.skipif(not ROS_PYTHON.exists(), reason=f"no ROS 2 Jazzy wheels at {ROS_PYTHON} (hw/install-test-deps.sh "
-                                                    "creates that venv; SWMRCTL_ROS_PYTHON names another)")
+@pytest.mark.skipif(not ROS_PYTHON.exists(), reason=NO_ROS)
 def test_a_ros2_node_sees_our_topics_and_takes_our_commands(bus):
     profile = bus.tmp / "fastdds.xml"
     profile.write_text(FASTDDS_LOOPBACK)

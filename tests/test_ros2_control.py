@@ -17,11 +17,8 @@ import pytest
 pytest.importorskip("cyclonedds")
 
 from dds_bus import (  # noqa: E402  (sets CYCLONEDDS_URI)
-    NO_ROS, Bus, assert_dry_run_table, assert_odometry_is_the_run, last_logged_pose, quarter_turn, run_baseline,
-    wait_until,
+    Bus, assert_dry_run_table, last_logged_pose, quarter_turn, target_tests, wait_until,
 )
-from dds_loopback import ROS_PYTHON  # noqa: E402
-
 from hw.ros_types import Bool, Float64MultiArray, JointState, Odometry, TFMessage, dds_topic  # noqa: E402
 from swmrctl.config import ConfigError, load_robot  # noqa: E402
 from swmrctl.kinematics import wrap_angle  # noqa: E402
@@ -157,16 +154,8 @@ def test_a_three_wheeled_base_turns_and_translates_to_its_end(bus):
     assert tf.messages[-1][1].transforms[0].transform.translation.x == pytest.approx(x, abs=1e-8)
 
 
-@pytest.mark.parametrize("controller", ["kinematic", "dfl"])
-def test_each_baseline_on_the_fake_base(bus, controller):
-    """--controller on a ros2_control base: the quarter turn, the wheels steered into its start first."""
-    summary = run_baseline(bus, controller, quarter_turn(bus.tmp))
-    assert summary["final"]["e_p"] < 0.02 and summary["tracking"]["e_p_max"] < 0.05
-
-
-@pytest.mark.skipif(not ROS_PYTHON.exists(), reason=NO_ROS)
-def test_a_ros2_node_hears_odometry_and_tf_during_a_run(bus):
-    assert_odometry_is_the_run(bus.odometry_heard_during_a_run(), bus.tmp / "run", bus.namespace)
+# each baseline along the quarter turn; the odometry and /tf a ROS 2 node hears (dds_bus.target_tests)
+test_each_baseline_on_the_fake_base, test_a_ros2_node_hears_odometry_and_tf_during_a_run = target_tests(quarter_turn)
 
 
 # ------------------------------------------------------------------------------------------------- safety
