@@ -123,6 +123,23 @@ def test_closest_after_end_fires_when_the_rest_error_grows_after_the_end():
     assert rule(END + 0.5, pose, twist, rest_error=None) is None
 
 
+def test_a_stop_at_speed_decelerates_no_faster_than_the_bound():
+    """Issue 16: the MPO-700 on a quarter turn stopped by nearest_rest at 0.53 m/s with k_stop = 1/s, asking
+    a = -0.53 m/s² of its 0.5 m/s² bound for 5 steps (clamped). Every rule's K is bounded by the deceleration."""
+    fast = forward(0.6)  # straight on: every joint (and wheel 1, v_1S) at 0.6 m/s
+    bound = PLANNER.deceleration / 0.6
+    assert bound < CTL.k_stop
+    decision, _ = decide(OVERRUN_AT, behind(1.0), fast)
+    assert decision.rule == OVERRUN and decision.gain == pytest.approx(bound)
+    # the rest pose is predicted with that K: 0.6 / K ahead, on the final pose here
+    pose = behind(0.6 / bound)
+    decision, error = decide(END - 1.0, pose, fast, rest_error=0.0)
+    assert decision.rule == NEAREST_REST and decision.gain == pytest.approx(bound) and error < 1e-9
+    assert rule(END - 1.0, behind(0.6 / CTL.k_stop), fast, rest_error=0.0) is None  # K's rest from k_stop's: 0.13 m beyond
+    assert decision.gain * 0.6 <= PLANNER.deceleration + 1e-12
+    assert PLANNER.turn_back_gain(pose, fast) == pytest.approx(bound)
+
+
 def test_every_rule_has_a_name_of_its_own():
     assert len(set(STOP_RULES)) == len(STOP_RULES) == 5
 

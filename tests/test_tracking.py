@@ -262,3 +262,17 @@ def test_the_stop_lands_under_lag_latency_and_odometry_from_noisy_joints():
     assert summary["final"]["e_p"] <= 0.01 and summary["final"]["e_theta"] <= 0.01
     assert summary["final_true"]["e_p"] <= 0.03 and summary["final_true"]["e_theta"] <= 0.03
     assert summary["bounds"]["violations"] == 0 and summary["singularity"]["steering_flips"] == 0
+
+
+def test_a_stop_at_speed_keeps_the_drive_acceleration_bound(tmp_path):
+    """Issue 16: the quarter turn of the watchdog tests (0.53 m/s when the nearest-rest rule ends Moving) stopped
+    with k_stop = 1/s, a = -0.534 m/s² against the MPO-700's 0.5: 5 clamped steps. Stopping's K is bounded."""
+    quarter_turn = {"name": "quarter-turn", "orientation": {"mode": "tangent"},
+                    "path": {"type": "circle", "center": [0.0, 0.8], "radius": 0.8, "start_angle_deg": -90,
+                             "turns": 0.25},
+                    "timing": {"duration": 5.0, "profile": "smooth", "ramp": 2.0}}
+    _, _, summary = run_in_sim("mpo700", str(write_yaml(tmp_path, "quarter-turn.yaml", quarter_turn)))
+    assert summary["moving_ended_by"] == "nearest_rest"
+    assert summary["bounds"]["violations"] == 0
+    assert summary["bounds"]["drive_acceleration_max_abs"] <= summary["limits"]["drive_acceleration"][1]
+    assert summary["final"]["e_p"] < 0.01 and summary["final"]["e_theta"] < 0.02

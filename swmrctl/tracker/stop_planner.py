@@ -63,7 +63,7 @@ class StopPlanner:
         rest_error: what the previous step returned (None: not yet predicted).
         """
         ctl = self.control
-        k_stop = ctl.k_stop
+        k_stop = self.bounded_k_stop(twist)
         if tau >= self.duration + ctl.overrun:
             return StopDecision(OVERRUN, k_stop), rest_error
         if tau < self.duration - ctl.stop_lead:
@@ -113,13 +113,20 @@ class StopPlanner:
         fastest = self._fastest_drive(twist)
         return self.deceleration / fastest if fastest > 0 else math.inf
 
+    def bounded_k_stop(self, twist: np.ndarray) -> float:
+        """k_stop, or less when its open-loop stop from `twist` would decelerate a wheel's drive (and v_1S: the input
+        a = -K v_1S) faster than `deceleration`: at 0.53 m/s the default k_stop = 1/s asked the MPO-700 for
+        a = -0.53 m/s² against its 0.5 m/s² bound."""
+        return min(self.control.k_stop, self._k_max(twist))
+
     def _on_goal(self, error: float, rest: np.ndarray) -> bool:
         """A rest pose `error` away from the final pose is within stop_distance and stop_angle of it."""
         ctl = self.control
         return error <= ctl.stop_distance and abs(wrap_angle(rest[2] - self.final_pose[2])) <= ctl.stop_angle
 
     def turn_back_gain(self, pose: np.ndarray, twist: np.ndarray) -> float | None:
-        """The gain K >= k_stop whose open-loop stop comes to rest nearest the final pose, if it is close enough.
+        """The gain K >= k_stop (as bounded by `bounded_k_stop`) whose open-loop stop comes to rest nearest the
+        final pose, if it is close enough.
 
         Asked when Algorithm 1's state trajectory reverses wheel 1 within the horizon: near the end
         of a reference that the base does not follow exactly, its feedback asks the base to turn back
@@ -132,7 +139,7 @@ class StopPlanner:
         stop_distance and stop_angle (Moving goes on).
         """
         final = self.final_pose
-        k_min = self.control.k_stop
+        k_min = self.bounded_k_stop(twist)
         reach = math.hypot(twist[0], twist[1]) / k_min  # the longest stop: the arc is no longer than this
         if math.hypot(pose[0] - final[0], pose[1] - final[1]) > reach + self.control.stop_distance:
             return None  # far from the final pose: no search on every step of a long turn-back
