@@ -116,6 +116,9 @@ class ControlConfig(Section):
     noicr_gain: In(positive(100.0, "1/s")) = 3.0  # 1/s: proportional gain of NoICR steering regulation
     noicr_tolerance: In(Range(1e-6, 0.5, "rad")) = 1e-3  # rad: NoICR -> Ready when every wheel is this close to its target
     dls_damping: In(Range(1e-6, 1.0, "m/s")) = 0.01  # m/s: damping of the singularity-robust inverse of H (acts below ~this v_1S)
+    # A run that ends farther than this from the reference's final pose has not tracked it (exit status 1).
+    goal_distance: In(positive(10.0, "m")) = 0.05  # m
+    goal_angle: In(positive(math.pi, "rad")) = 0.05  # rad
 
 
 class NmpcConfig(Section):

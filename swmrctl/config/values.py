@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import unicodedata
 from dataclasses import dataclass
 from typing import Annotated, Any, Callable
 
@@ -129,6 +130,9 @@ def integer(low: int, high: int) -> Callable[[Any], int]:
 def _name(value: Any) -> str:
     if not isinstance(value, str) or not value.strip():
         raise invalid(f"must be a non-empty text, got {show(value)}")
+    control = next((c for c in value if unicodedata.category(c) == "Cc"), None)
+    if control is not None:  # a NUL, a newline, an escape: no name (of a run folder, in a table) holds one
+        raise invalid(f"must be a text without control characters, got {show(value)} (with {control!r})")
     return value
 
 
