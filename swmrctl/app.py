@@ -23,7 +23,8 @@ if TYPE_CHECKING:
     from .config import RobotConfig, TrajectoryConfig
     from .controller import Controller
     from .interfaces import Target
-    from .run import RunLog
+    from .run import LogSink, RunLog
+    from .run_folder import RunFolder
     from .tracker import Tracker
     from .trajectory import Reference
 
@@ -38,6 +39,7 @@ class TrackOptions:
     solver: str  # NMPC backend, or `auto`
     target: str  # one of TARGETS
     out: Path | None = None  # run folder (None: a new folder under runs/)
+    force: bool = False  # replace `out` whole if it is an existing run folder
     report: bool = False  # write the report into OUT/report afterwards
     quiet: bool = False  # no progress bar, no table
     controller: str = "nmpc"  # who is in charge in Moving: one of baselines.CONTROLLERS
@@ -144,15 +146,29 @@ def make_target(name: str, scenario: Scenario, *, sim: SimOptions | None = None,
     raise LookupError(name)
 
 
-def execute(scenario: Scenario, target: Target, solver: str, target_name: str, progress=None) -> tuple[RunLog, dict]:
-    """Run to rest; returns (log, summary). Raises RunFailed (the robot brought to rest)."""
-    from .run import run_loop, summarize
+def execute(scenario: Scenario, target: Target, solver: str, target_name: str, progress=None, *,
+            sink: LogSink | None = None, keep_rows: bool = False) -> tuple[RunLog, dict]:
+    """Run to rest, every step into `sink` (closed at the end); returns (log, summary), the summary's `result`
+    saying whether the run tracked the trajectory. Raises LoopFailed (the robot brought to rest), with the log
+    and the summary of the steps so far. keep_rows: keep every step's objects in log.rows."""
+    from .run import LoopFailed, run_loop
+    from .run_summary import summarize
 
     tr = scenario.tracker
     max_duration = scenario.reference.duration + tr.ctl.overrun + 60.0
     wall = time.perf_counter()
-    log = run_loop(tr, target, max_duration, on_step=progress, realtime=target.realtime)
+    failed = None
+    try:
+        log = run_loop(tr, target, max_duration, on_step=progress, realtime=target.realtime, sink=sink,
+                       keep_rows=keep_rows)
+    except LoopFailed as exc:
+        failed, log = exc, exc.log
     wall = time.perf_counter() - wall
+    if sink is not None:
+        sink.close()
+        if sink.rows < len(log):
+            log.truncate(sink.rows, f"{sink.path.name} holds the first {sink.rows} of the run's {len(log)} control "
+                                    f"steps ({sink.error}): the summary covers those")
     # what `auto` picked, or the backend asked for; none when the NMPC is not in charge of Moving
     used = scenario.controller.backend.name if tr.moving == "nmpc" else "none"
     meta = {"robot": scenario.robot.name, "trajectory": scenario.trajectory.name, "solver": used, "target": target_name,
@@ -160,10 +176,35 @@ def execute(scenario: Scenario, target: Target, solver: str, target_name: str, p
     if used not in (solver, "none"):
         meta["solver_requested"] = solver
     summary = summarize(log, tr, meta)
-    if hasattr(target, "speed_factor"):  # a physics simulator: how much faster than real time
+    if hasattr(target, "speed_factor") and len(log):  # a physics simulator: how much faster than real time
         summary["physics"] = {"steps_per_period": target.substeps, "speed_factor": target.speed_factor,
                               "cpu_speed_factor": target.cpu_speed_factor,
                               "run_speed_factor": summary["duration_s"] / wall}
+    if failed is not None:
+        failed.summary = summary
+        raise failed
+    return log, summary
+
+
+def run_into(folder: RunFolder, scenario: Scenario, target: Target, solver: str, target_name: str, progress=None,
+             keep_rows: bool = False) -> tuple[RunLog, dict]:
+    """`execute` into a checked run folder, which is written whether the run succeeds or fails: the input copies,
+    log.csv as the run goes, summary.json. Raises BadInput (the folder cannot be prepared; nothing moved) or
+    RunFailed (the robot brought to rest; the folder written)."""
+    from .run import LoopFailed
+    from .run_folder import ROBOT_COPY, TRAJECTORY_COPY
+
+    inputs = {ROBOT_COPY: Path(scenario.robot.source), TRAJECTORY_COPY: Path(scenario.trajectory.source)}
+    samples = getattr(scenario.trajectory.path, "file", None)  # held resolved: where build_reference read it
+    if samples is not None:
+        inputs[Path(samples).name] = Path(samples)
+    sink = folder.start(inputs, scenario.robot.n)
+    try:
+        log, summary = execute(scenario, target, solver, target_name, progress, sink=sink, keep_rows=keep_rows)
+    except LoopFailed as exc:
+        folder.finish(exc.summary)
+        raise RunFailed(f"{exc}; the run folder is {folder.path}") from None
+    folder.finish(summary)
     return log, summary
 
 
@@ -172,32 +213,6 @@ def controller_meta(tracker: Tracker) -> dict:
     from .tracker.fsm import differences
 
     return {"controller": tracker.moving, "without": sorted(tracker.without), "fsm_rules": differences(tracker.rules)}
-
-
-def never_tracked(summary: dict) -> str | None:
-    """Why the run failed when Moving ended at its first step for want of any plan (the NMPC failed from the
-    start: the paper's run without Starting), else None."""
-    from .tracker.fsm import NO_PLAN, NO_PLAN_SAFETY_STOP
-
-    if summary.get("moving_ended_by") not in (NO_PLAN, NO_PLAN_SAFETY_STOP) or "Moving" in summary["fsm_states"]:
-        return None  # Moving commanded the wheels at least once
-    failed = next((e["event"] for e in summary["events"] if e["event"].startswith("solver failed")), "no solution")
-    why = "the NMPC had no plan at Moving's first step"
-    if "starting" in summary.get("without", ()):
-        why += " (without Starting its initial state has v_1S = 0, where the decoupling matrix H is singular)"
-    return f"{why}: {failed}; the base was brought to rest without tracking"
-
-
-def save_run(scenario: Scenario, out: Path, log: RunLog, summary: dict) -> None:
-    """The run folder, with copies of the robot and trajectory files (and of a samples CSV)."""
-    from .run import write_run_folder
-
-    extra = {}
-    samples = getattr(scenario.trajectory.path, "file", None)  # held resolved: where build_reference read it
-    if samples is not None:
-        extra[Path(samples).name] = Path(samples)
-    write_run_folder(out, log, summary, Path(scenario.robot.source), Path(scenario.trajectory.source),
-                     scenario.robot.n, extra)
 
 
 def track_command(opts: TrackOptions, *, sim: SimOptions, ros: RosOptions,
@@ -227,11 +242,16 @@ def track_command(opts: TrackOptions, *, sim: SimOptions, ros: RosOptions,
                                  or scenario.trajectory.start_steering is not None):
         _warn("start_pose and start_steering of the trajectory file are ignored on a real robot: "
               "the run starts where the robot stands, with its wheels as they are")
+    folder = None if ros.dry_run else _run_folder(opts, scenario)  # checked before anything moves
     try:
         target = make_target(opts.target, scenario, sim=sim, mujoco=mujoco, ros=ros)
-    except TargetUnavailable as exc:
-        raise (BadInput if exc.bad_input else RunFailed)(str(exc)) from exc
-    if ros.dry_run:
+    except BaseException as exc:
+        if folder is not None:
+            folder.abandon()  # nothing ran: no folder of it is left
+        if isinstance(exc, TargetUnavailable):
+            raise (BadInput if exc.bad_input else RunFailed)(str(exc)) from exc
+        raise
+    if folder is None:
         try:
             _dry_run(scenario, target)
         except Exception as exc:  # as a run would end, but nothing was sent
@@ -239,35 +259,50 @@ def track_command(opts: TrackOptions, *, sim: SimOptions, ros: RosOptions,
         finally:
             target.close()
         return
-    from .run import new_run_dir
-
-    out = opts.out or new_run_dir(Path("runs"), scenario.robot.name, scenario.trajectory.name, opts.solver)
     try:
         if opts.quiet:
-            log, summary = execute(scenario, target, opts.solver, opts.target)
+            _, summary = run_into(folder, scenario, target, opts.solver, opts.target)
         else:
-            log, summary = _with_progress(scenario, target, opts)
+            _, summary = _with_progress(folder, scenario, target, opts)
     finally:
         target.close()
-    save_run(scenario, out, log, summary)
+    out = folder.path
     if not opts.quiet:
-        from .summary_table import print_summary
-
-        print_summary(summary, out)
-        if "physics" in summary:
-            ph = summary["physics"]
-            print(f"physics: {ph['speed_factor']:.0f}x real time ({ph['cpu_speed_factor']:.0f}x in processor time; "
-                  f"{ph['steps_per_period']} steps per control period); the whole run with the controller: "
-                  f"{ph['run_speed_factor']:.0f}x")
-    failure = never_tracked(summary)
-    if failure is not None:
-        raise RunFailed(f"{failure}; the run folder is {out}")
+        _show(summary, out)
+    if not summary["result"]["ok"]:
+        raise RunFailed(f"the run did not track the trajectory: {'; '.join(summary['result']['reasons'])}; "
+                        f"the run folder is {out}")
     if opts.report:
         from .report import make_report
 
-        folder = make_report([out], out=out / "report", progress=not opts.quiet)
+        report = make_report([out], out=out / "report", progress=not opts.quiet)
         if not opts.quiet:
-            print(f"report written to {folder}")
+            print(f"report written to {report}")
+
+
+def _run_folder(opts: TrackOptions, scenario: Scenario) -> RunFolder:
+    """The run's folder (`--out`, or a new one under runs/), checked: BadInput if it cannot be used."""
+    from .run_folder import RunFolder, new_run_dir
+
+    if opts.force and opts.out is None:
+        raise BadInput("--force replaces the run folder that --out names; without --out every run gets a new one")
+    if opts.out is None:
+        folder = RunFolder(new_run_dir(Path("runs"), scenario.robot.name, scenario.trajectory.name, opts.solver))
+    else:
+        folder = RunFolder(opts.out, replace=opts.force, what=f"--out {opts.out}")
+    folder.check()
+    return folder
+
+
+def _show(summary: dict, out: Path) -> None:
+    from .summary_table import print_summary
+
+    print_summary(summary, out)
+    if "physics" in summary:
+        ph = summary["physics"]
+        print(f"physics: {ph['speed_factor']:.0f}x real time ({ph['cpu_speed_factor']:.0f}x in processor time; "
+              f"{ph['steps_per_period']} steps per control period); the whole run with the controller: "
+              f"{ph['run_speed_factor']:.0f}x")
 
 
 def _checked_ros_options(target: str, ros: RosOptions) -> RosOptions:
@@ -342,7 +377,7 @@ def _dry_run(scenario: Scenario, target: Target) -> None:
     print(target.describe(meas, cmd, info.state.value))
 
 
-def _with_progress(scenario: Scenario, target: Target, opts: TrackOptions) -> tuple[RunLog, dict]:
+def _with_progress(folder: RunFolder, scenario: Scenario, target: Target, opts: TrackOptions) -> tuple[RunLog, dict]:
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     total = scenario.reference.duration
@@ -356,4 +391,4 @@ def _with_progress(scenario: Scenario, target: Target, opts: TrackOptions) -> tu
         def on_step(t, state):
             bar.update(task, completed=min(total, tr.reference_time(t)), state=state.value)
 
-        return execute(scenario, target, opts.solver, opts.target, progress=on_step)
+        return run_into(folder, scenario, target, opts.solver, opts.target, progress=on_step)

@@ -40,18 +40,15 @@ def measure(robot: str, trajectory: str, solver: str) -> dict:
     build_s = time.perf_counter() - t0
     target = make_target("sim", scenario)
     log, summary = execute(scenario, target, solver, "sim")
-    moving = [r for r in log.rows if r.info.state == State.MOVING]
-    parts = {
-        "step": [r.step_ms for r in moving],
-        "stg": [r.info.stg_ms for r in moving],
-        "linearise": [r.info.linearise_ms for r in moving],
-        "solve": [r.info.solve_ms for r in moving],
-    }
-    parts["rest"] = [s - a - b - c for s, a, b, c in zip(parts["step"], parts["stg"], parts["linearise"], parts["solve"])]
+    steps = log.steps
+    moving = steps.mask(State.MOVING)
+    parts = {name: steps[column][moving] for name, column in
+             [("step", "step_ms"), ("stg", "stg_ms"), ("linearise", "linearise_ms"), ("solve", "solve_ms")]}
+    parts["rest"] = parts["step"] - parts["stg"] - parts["linearise"] - parts["solve"]
     stats = {k: (float(np.percentile(v, 50)), float(np.percentile(v, 99))) for k, v in parts.items()}
-    all_steps = [r.step_ms for r in log.rows]
+    all_steps = steps["step_ms"]
     stats["all steps"] = (float(np.percentile(all_steps, 50)), float(np.percentile(all_steps, 99)))
-    return {"solver": solver, "stats": stats, "steps": len(moving), "build_s": build_s,
+    return {"solver": solver, "stats": stats, "steps": int(np.sum(moving)), "build_s": build_s,
             "violations": summary["bounds"]["violations"], "e_p_avg": summary["tracking"]["e_p_avg"],
             "wheels": scenario.robot.n, "N": scenario.robot.nmpc.horizon}
 

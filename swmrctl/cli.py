@@ -1,8 +1,10 @@
 """Command line: `swmrctl track | solvers | compare | paper | report | bench`.
 
 Heavy packages (CasADi, Clarabel, matplotlib) are imported inside the commands so that
-`swmrctl --help` stays fast. Exit status: 0 success, 2 bad input (one paragraph, no traceback),
-1 failure during a run (the robot is brought to rest first).
+`swmrctl --help` stays fast. Exit status (README, "Exit status"): 0 success (for `track`: the trajectory was
+tracked), 2 bad input (one paragraph, no traceback; nothing moved), 1 a run that failed or did not track the
+trajectory (the robot is brought to rest first; the run folder is written, marked failed), 130 Ctrl-C while no run
+was under way.
 """
 
 from __future__ import annotations
@@ -34,13 +36,16 @@ def _exit(message: str, code: int) -> None:
 
 @contextmanager
 def _exit_status() -> Iterator[None]:
-    """The one place where a failure becomes an exit status: BadInput 2, RunFailed 1, with its message."""
+    """The one place where a failure becomes an exit status: BadInput 2, RunFailed 1, with its message; Ctrl-C
+    outside a run 130 (inside one, the run loop brings the robot to rest and fails the run: RunFailed)."""
     try:
         yield
     except BadInput as exc:
         _exit(str(exc), 2)
     except RunFailed as exc:
         _exit(str(exc), 1)
+    except KeyboardInterrupt:
+        _exit("interrupted while no run was under way (nothing was moving)", 130)
 
 
 @app.command()
@@ -54,7 +59,9 @@ def track(
     target: str = typer.Option("sim", help="What to drive: `sim` (wheel-level kinematic simulator), `mujoco` (physics), "
                                "`mpo700` (Neobotix's driver) or `ros2-control` (a ros2_control swerve base's forward "
                                "command controllers)."),
-    out: Optional[Path] = typer.Option(None, help="Run folder to write (default: a new folder under runs/)."),
+    out: Optional[Path] = typer.Option(None, help="Run folder to write (default: a new folder under runs/); it must "
+                                       "not exist, or be empty (see --force)."),
+    force: bool = typer.Option(False, "--force", help="With --out: replace an existing run folder whole."),
     report: bool = typer.Option(False, "--report", help="Write the figures and error table into OUT/report afterwards."),
     steer_lag: float = typer.Option(0.0, help="sim: time constant of the steering drives in s (0: ideal)."),
     drive_lag: float = typer.Option(0.0, help="sim: time constant of the driving motors in s (0: ideal)."),
@@ -79,7 +86,8 @@ def track(
     mujoco_payload: float = typer.Option(0.0, help="mujoco: payload mass on the base in kg."),
     mujoco_payload_offset: tuple[float, float, float] = typer.Option((0.0, 0.0, 0.0), help="mujoco: the payload's position X Y Z on the base in m (from the centre, at floor level)."),
 ) -> None:
-    """Track a trajectory with FSM + NMPC and write the run folder (summary.json, log.csv)."""
+    """Track a trajectory with FSM + NMPC and write the run folder (summary.json, log.csv). Exit status 0: the
+    trajectory was tracked; 1: the run failed or did not track it (the summary's result says why); 2: bad input."""
     from hw.mujoco_sim import MujocoOptions
     from hw.ros_options import RosOptions
     from hw.sim import SimOptions
@@ -88,8 +96,8 @@ def track(
 
     with _exit_status():
         track_command(
-            TrackOptions(robot=robot, trajectory=trajectory, solver=solver, target=target, out=out, report=report,
-                         quiet=quiet, controller=controller, without=tuple(without or ())),
+            TrackOptions(robot=robot, trajectory=trajectory, solver=solver, target=target, out=out, force=force,
+                         report=report, quiet=quiet, controller=controller, without=tuple(without or ())),
             sim=SimOptions(steer_lag=steer_lag, drive_lag=drive_lag, latency_steps=latency,
                            noise_position=noise_position, noise_heading=noise_heading,
                            noise_steering=noise_steering, noise_drive=noise_drive, seed=seed),
@@ -217,7 +225,7 @@ def main() -> None:
     try:
         app()
     except KeyboardInterrupt:  # outside a run (inside one, the run loop stops the robot first)
-        sys.exit(1)
+        sys.exit(130)
 
 
 if __name__ == "__main__":

@@ -80,21 +80,24 @@ def resolve_controllers(spec: str) -> list[str]:
 
 
 def _run_one(robot: str, trajectory: str, solver: str, folder: Path, controller: str = "nmpc") -> tuple[dict | None, str]:
-    """Track once with `solver` and `controller` into `folder`; (summary, '') or (None, why the run failed)."""
-    from .app import build_scenario, execute, make_target, save_run
+    """Track once with `solver` and `controller` into `folder` (an earlier run folder there replaced whole);
+    (summary, '') or (None, why the run failed)."""
+    from .app import build_scenario, make_target, run_into
+    from .run_folder import RunFolder
 
     try:
         scenario = build_scenario(robot, trajectory, solver, controller=controller)
     except registry.BackendUnavailable as exc:  # installed (checked before) but it could not be built here
         return None, str(exc)
+    run_folder = RunFolder(folder, replace=True)
+    run_folder.check()
     target = make_target("sim", scenario)
     try:
-        log, summary = execute(scenario, target, solver, "sim")
+        _, summary = run_into(run_folder, scenario, target, solver, "sim")
     except RunFailed as exc:
         return None, str(exc)
     finally:
         target.close()
-    save_run(scenario, folder, log, summary)
     return summary, ""
 
 
@@ -130,13 +133,22 @@ def _header(table: Table) -> list[str]:
 def _cells(table: Table, first: list[str], summary: dict | None, failure: str, markdown: bool) -> list[str]:
     if markdown:
         failure = failure.splitlines()[0] if failure else failure
-    first = [*first, "failed: " + failure if summary is None else "ok"]
+    first = [*first, "failed: " + failure if summary is None else _outcome(summary, markdown)]
     if summary is None:
         return first + [""] * len(table.columns)
     values = [read(summary) for _, _, read, _ in table.columns]
     if markdown:
         return first + ["-" if v is None else fmt.format(v) for v, (_, _, _, fmt) in zip(values, table.columns)]
     return first + ["" if v is None else repr(v) for v in values]
+
+
+def _outcome(summary: dict, markdown: bool) -> str:
+    """`ok`, or `not tracked: ` and why (the first reason in Markdown)."""
+    reasons = summary.get("result", {}).get("reasons", [])
+    if not reasons:
+        return "ok"
+    return "not tracked: " + (reasons[0] + (f" (and {len(reasons) - 1} more)" if len(reasons) > 1 else "")
+                              if markdown else "; ".join(reasons))
 
 
 def _markdown_row(cells: list[str]) -> str:

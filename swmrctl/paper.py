@@ -135,7 +135,7 @@ def paper_runs(targets: tuple[str, ...] | None = None) -> list[PaperRun]:
 
 
 def _finished(folder: Path, run: PaperRun) -> bool:
-    """The folder holds the summary of this very scenario (controller, ablations, target)."""
+    """The folder holds the summary of this very scenario (controller, ablations, target), run to its end."""
     path = folder / SUMMARY_FILE
     if not path.is_file():
         return False
@@ -144,23 +144,26 @@ def _finished(folder: Path, run: PaperRun) -> bool:
     except (json.JSONDecodeError, UnicodeDecodeError):
         return False
     return (summary.get("controller") == run.controller and summary.get("without") == sorted(run.without)
-            and summary.get("target") == run.target)
+            and summary.get("target") == run.target and summary.get("result", {}).get("completed", True))
 
 
 def _make(run: PaperRun, scenarios: Scenarios, folder: Path) -> str:
-    """Track the run into its folder; '' or why it failed (a run that fails writes no folder)."""
-    from .app import build_scenario, execute, make_target, save_run
+    """Track the run into its folder (replaced whole); '' or why it failed (its folder then holds the steps run,
+    marked failed)."""
+    from .app import build_scenario, make_target, run_into
+    from .run_folder import RunFolder
 
     scenario = build_scenario(scenarios.robot, scenarios.trajectory(run.role), scenarios.solver,
                               controller=run.controller, without=run.without)
+    run_folder = RunFolder(folder, replace=True)
+    run_folder.check()
     target = make_target(run.target, scenario)
     try:
-        log, summary = execute(scenario, target, scenarios.solver, run.target)
+        run_into(run_folder, scenario, target, scenarios.solver, run.target)
     except RunFailed as exc:
         return str(exc)
     finally:
         target.close()
-    save_run(scenario, folder, log, summary)
     return ""
 
 
@@ -242,7 +245,7 @@ def _number(value, pattern: str = "{:.3f}") -> str:
 
 
 def _ablation_markdown(loaded: dict, failures: dict) -> list[str]:
-    from .app import never_tracked
+    from .run_summary import never_tracked
 
     lines = ["## The ablations of Sect. IV", ""]
     full, without_stopping = loaded.get(QUICK), loaded.get(WITHOUT_STOPPING)

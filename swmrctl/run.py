@@ -1,28 +1,26 @@
-"""One tracking run: target, tracker and the run folder (summary.json, log.csv: see log_schema)."""
+"""One tracking run: the control loop. Every step goes to the run's StepRecord (swmrctl.run_steps: what the
+summary is made of, swmrctl.run_summary) and, as it happens, to a log sink (swmrctl.run_folder.LogWriter: log.csv);
+the steps' objects stay in memory only when a caller asks for them (keep_rows)."""
 
 from __future__ import annotations
 
-import csv
 import gc
-import json
 import math
-import shutil
+import signal
+import threading
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Callable
+from typing import Callable, Protocol
 
 import numpy as np
 
 from .errors import RunFailed
 from .interfaces import Bounds, State, Target, WheelCommand
-from .kinematics import wrap_angle
-from .log_schema import FINAL_TRUE, LIMIT_KEYS, LOG_FILE, MOVING_ENDED_BY, SUMMARY_FILE, TRACKING_TRUE, log_columns
+from .run_steps import StepRecord
 from .tracker import StepInfo, Tracker
 
 VIOLATION_TOLERANCE = 1e-6
-FLIP_THRESHOLD = 0.5  # rad in one step
-END_WINDOW = 2.0  # s: the summary's end_of_run covers the reference's last seconds and what follows them
 
 
 @dataclass
@@ -37,13 +35,66 @@ class StepRow:
     true_pose: np.ndarray | None = None  # (x, y, theta) of the base, when the target knows it
 
 
+class LogSink(Protocol):
+    """Where the loop writes every step as it happens (swmrctl.run_folder.LogWriter)."""
+
+    def write(self, row: StepRow, e_p: float, e_theta: float) -> None: ...
+
+
+class LogWriteFailed(RuntimeError):
+    """The log could not be written (a full disk): the run stops, as for any failure while moving."""
+
+
 @dataclass
 class RunLog:
+    period: float  # the control period [s]
+    keep_rows: bool = False  # keep every StepRow in `rows` (tests, figures of one run); the summary needs none
     rows: list[StepRow] = field(default_factory=list)
-    violations: int = 0
+    steps: StepRecord = field(init=False)
     events: list[tuple[float, str]] = field(default_factory=list)
     wall_s: float = float("nan")  # wall time of the whole loop: target, tracker and log, every step
     counters: dict = field(default_factory=dict)  # the target's (Target.counters), into the summary as they are
+    failure: str | None = None  # why the loop ended before the run did (the robot brought to rest)
+    log_failure: str | None = None  # why log.csv holds fewer steps than were run (then the summary covers those)
+
+    def __post_init__(self):
+        self.steps = StepRecord(self.period)
+
+    def __len__(self) -> int:
+        return len(self.steps)
+
+    @property
+    def violations(self) -> int:
+        """Steps whose command the safety clamp had to change."""
+        return int(np.sum(self.steps["violated"]))
+
+    def add(self, row: StepRow, violated: bool, failures: int = 0, fallbacks: int = 0) -> tuple[float, float]:
+        """Record one step: the command `violated` the limits, the tracker counted `failures` solver failures and
+        `fallbacks` fallback steps in it. Returns the step's (e_p, e_theta)."""
+        for e in row.info.events:
+            self.events.append((row.t, e))
+        if self.keep_rows:
+            self.rows.append(row)
+        return self.steps.add(row, violated, failures, fallbacks)
+
+    def truncate(self, steps: int, why: str) -> None:
+        """Keep the first `steps` steps only (those log.csv holds); `why` says so in the summary."""
+        if steps < len(self):
+            last = self.steps.columns["t"][steps - 1] if steps else -math.inf
+            self.steps.truncate(steps)
+            del self.rows[steps:]
+            self.events = [(t, e) for t, e in self.events if t <= last]
+        self.log_failure = why
+
+
+class LoopFailed(RunFailed):
+    """The run failed while the robot moved (it was brought to rest first); `log` holds the steps so far, and
+    `summary` their summary once the caller has made it."""
+
+    def __init__(self, message: str, log: RunLog):
+        super().__init__(message)
+        self.log = log
+        self.summary: dict | None = None
 
 
 def clamp_command(cmd: WheelCommand, u: np.ndarray, bounds: Bounds) -> tuple[WheelCommand, bool]:
@@ -85,213 +136,103 @@ def run_loop(
     max_duration: float,
     on_step: Callable[[float, State], None] | None = None,
     realtime: bool = False,
+    sink: LogSink | None = None,
+    keep_rows: bool = False,
 ) -> RunLog:
-    """Drive the target until the tracker is back at rest. Any failure brings the robot to rest."""
-    log = RunLog()
-    bounds = tracker.robot.bounds
-    period = tracker.period
-    beta = None
-    true_pose = getattr(target, "true_pose", None)  # a target that knows the truth has this method
-    next_step = loop_start = time.perf_counter()  # realtime: when the next step is due
+    """Drive the target until the tracker is back at rest, every step into `sink` as it happens. Any failure
+    (SIGINT, SIGTERM and SIGHUP among them) brings the robot to rest and raises LoopFailed (with the log so far)."""
+    log = RunLog(tracker.period, keep_rows)
+    last = _LastMeasured()
+    loop_start = time.perf_counter()
     # The cyclic garbage collector would pause random control steps (the loop makes no cycles).
     gc_was_enabled = gc.isenabled()
     gc.collect()
     gc.disable()
-    try:
-        while True:
-            meas = target.measure()
-            truth = None if true_pose is None else true_pose()
-            beta = meas.beta
-            t0 = time.perf_counter()
-            raw, info = tracker.step(meas)
-            cmd, violated = clamp_command(raw, info.u, bounds)
-            t1 = time.perf_counter()
-            target.command(cmd)
-            log.violations += int(violated)
-            for e in info.events:
-                log.events.append((meas.t, e))
-            log.rows.append(
-                StepRow(meas.t, info, cmd, raw, (t1 - t0) * 1e3, getattr(target, "slip", float("nan")),
-                        _icr_world(tracker, info, cmd.beta), truth)
-            )
-            if on_step is not None:
-                on_step(meas.t, info.state)
-            if tracker.finished:
-                log.wall_s = time.perf_counter() - loop_start
-                return log
-            if meas.t > max_duration:
-                raise RunFailed(f"the robot did not come to rest within {max_duration:.0f} s")
-            if realtime:
-                # Keep the steps on the period's grid: a step that sleeps `period` after its own work
-                # runs slow, and a robot would then travel further per step than the tracker integrates.
-                now = time.perf_counter()
-                next_step = max(next_step + period, now - period)
-                time.sleep(max(0.0, next_step - now))
-    except BaseException as exc:
-        if beta is not None:
-            target.bring_to_rest(beta)
-        if isinstance(exc, RunFailed):
-            raise
-        if isinstance(exc, KeyboardInterrupt):
-            raise RunFailed("interrupted; the robot was brought to rest") from exc
-        raise RunFailed(f"{type(exc).__name__} during the run: {exc}; the robot was brought to rest") from exc
-    finally:
-        log.counters = target.counters()
-        if gc_was_enabled:
-            gc.enable()
+    with _stop_signals_interrupt():
+        try:
+            _steps(log, last, tracker, target, max_duration, on_step, realtime, sink)
+            log.wall_s = time.perf_counter() - loop_start
+            return log
+        except BaseException as exc:
+            if last.beta is not None:
+                target.bring_to_rest(last.beta)
+            log.wall_s = time.perf_counter() - loop_start
+            log.failure = _failure_message(exc)
+            raise LoopFailed(log.failure, log) from exc
+        finally:
+            log.counters = target.counters()
+            if gc_was_enabled:
+                gc.enable()
 
 
-def _percentile(values, q) -> float:
-    values = [v for v in values if np.isfinite(v)]
-    return float(np.percentile(values, q)) if values else float("nan")
+@dataclass
+class _LastMeasured:
+    beta: np.ndarray | None = None  # the steering of the last measurement (what bring_to_rest holds)
 
 
-def _end_of_run(rows: list[StepRow], tracker: Tracker) -> dict:
-    """The largest commands from END_WINDOW before the reference's end on (what paper Fig. 7 shows grow
-    when Stopping is removed): null when the reference never started."""
-    end = {"window_s": END_WINDOW, "steer_velocity_max_abs": None, "drive_velocity_max_abs": None}
-    if tracker.t_start is None:
-        return end
-    since = tracker.t_start + tracker.ref.duration - END_WINDOW
-    last = [r for r in rows if r.t >= since]
-    if last:
-        end["steer_velocity_max_abs"] = max(float(np.max(np.abs(r.raw.steer_rate))) for r in last)
-        end["drive_velocity_max_abs"] = max(float(np.max(np.abs(r.raw.drive_velocity))) for r in last)
-    return end
-
-
-def summarize(log: RunLog, tracker: Tracker, meta: dict) -> dict:
-    rows = log.rows
-    states: list[str] = []
-    for r in rows:
-        if not states or states[-1] != r.info.state.value:
-            states.append(r.info.state.value)
-    moving = [r for r in rows if r.info.state == State.MOVING]
-    final = tracker.ref.final_pose()
-    flips = 0  # a wheel told to be, at the end of a period, far from where it was told to be a period before
-    period = tracker.period
-    for prev, cur in zip(rows, rows[1:]):
-        flips += int(np.sum(np.abs(cur.raw.beta + period * cur.raw.steer_rate
-                                   - prev.raw.beta - period * prev.raw.steer_rate) > FLIP_THRESHOLD))
+def _steps(log: RunLog, last: _LastMeasured, tracker: Tracker, target: Target, max_duration: float, on_step,
+           realtime: bool, sink: LogSink | None) -> None:
     bounds = tracker.robot.bounds
-    tracking, final_error = _errors([r.info.chi for r in moving], moving, rows[-1].info.chi, final)
-    truth = {}
-    if rows[-1].true_pose is not None:
-        truth[TRACKING_TRUE], truth[FINAL_TRUE] = _errors([r.true_pose for r in moving], moving,
-                                                          rows[-1].true_pose, final)
-    duration = rows[-1].t - rows[0].t + tracker.period
-    return {
-        **meta,
-        "rate_hz": tracker.robot.control.rate_hz,
-        "steps": len(rows),
-        "duration_s": duration,
-        "fsm_states": states,
-        MOVING_ENDED_BY: tracker.moving_ended_by,
-        "tracking": tracking,
-        "final": final_error,
-        **truth,
-        "bounds": {
-            "drive_velocity_max_abs": max(float(np.max(np.abs(r.raw.drive_velocity))) for r in rows),
-            "steer_velocity_max_abs": max(float(np.max(np.abs(r.raw.steer_rate))) for r in rows),
-            "drive_acceleration_max_abs": max(abs(float(r.info.u[0])) for r in rows),
-            "violations": log.violations,
-        },
-        "singularity": {
-            "min_joint_speed": min((float(np.min(np.abs(r.info.joint_speed))) for r in moving), default=float("nan")),
-            "steering_flips": flips,
-        },
-        "timing_ms": {
-            "step_p50": _percentile([r.step_ms for r in rows], 50),
-            "step_p99": _percentile([r.step_ms for r in rows], 99),
-            "step_max": max(r.step_ms for r in rows),
-            "stg_p50": _percentile([r.info.stg_ms for r in moving], 50),
-            "linearise_p50": _percentile([r.info.linearise_ms for r in moving], 50),
-            "solve_p50": _percentile([r.info.solve_ms for r in moving], 50),
-            "solve_p99": _percentile([r.info.solve_ms for r in moving], 99),
-            "rest_p50": _percentile([r.step_ms - r.info.stg_ms - r.info.linearise_ms - r.info.solve_ms for r in moving], 50),
-        },
-        "end_of_run": _end_of_run(rows, tracker),
-        "timing": {"loop_wall_s": log.wall_s, "realtime_factor": duration / log.wall_s},
-        "solver_failures": tracker.nmpc_failures,
-        "fallback_steps": tracker.fallback_steps,
-        "slack_steps": sum(1 for r in moving if r.info.slack > VIOLATION_TOLERANCE),
-        "slip_max": max((r.slip for r in rows if np.isfinite(r.slip)), default=float("nan")),
-        "geometry": {
-            "wheels": tracker.kinematics.positions.tolist(),
-            "caster_offset": tracker.kinematics.d,
-            "wheel_radius": tracker.robot.wheel_radius,
-        },
-        "limits": {key: list(getattr(bounds, key)) for key in LIMIT_KEYS},
-        "events": [{"t": round(t, 6), "event": e} for t, e in log.events],
-        **log.counters,
-    }
+    period = tracker.period
+    true_pose = getattr(target, "true_pose", None)  # a target that knows the truth has this method
+    next_step = time.perf_counter()  # realtime: when the next step is due
+    while True:
+        meas = target.measure()
+        truth = None if true_pose is None else true_pose()
+        last.beta = meas.beta
+        failures, fallbacks = tracker.nmpc_failures, tracker.fallback_steps
+        t0 = time.perf_counter()
+        raw, info = tracker.step(meas)
+        cmd, violated = clamp_command(raw, info.u, bounds)
+        t1 = time.perf_counter()
+        target.command(cmd)
+        row = StepRow(meas.t, info, cmd, raw, (t1 - t0) * 1e3, getattr(target, "slip", float("nan")),
+                      _icr_world(tracker, info, cmd.beta), truth)
+        errors = log.add(row, violated, tracker.nmpc_failures - failures, tracker.fallback_steps - fallbacks)
+        if sink is not None:
+            sink.write(row, *errors)
+        if on_step is not None:
+            on_step(meas.t, info.state)
+        if tracker.finished:
+            return
+        if meas.t > max_duration:
+            raise RunFailed(f"the robot did not come to rest within {max_duration:.0f} s")
+        if realtime:
+            # Keep the steps on the period's grid: a step that sleeps `period` after its own work
+            # runs slow, and a robot would then travel further per step than the tracker integrates.
+            now = time.perf_counter()
+            next_step = max(next_step + period, now - period)
+            time.sleep(max(0.0, next_step - now))
 
 
-def _errors(poses: list[np.ndarray], moving: list[StepRow], last: np.ndarray, final: np.ndarray) -> tuple[dict, dict]:
-    """Table II's errors of `poses` (one per Moving row) against the reference, and of `last` against `final`."""
-    e_p = [float(np.hypot(*(p[:2] - r.info.ref_pose[:2]))) for p, r in zip(poses, moving)]
-    e_th = [abs(float(wrap_angle(p[2] - r.info.ref_pose[2]))) for p, r in zip(poses, moving)]
-    mean = lambda v: float(np.mean(v)) if v else float("nan")  # noqa: E731
-    tracking = {"e_p_avg": mean(e_p), "e_p_max": max(e_p, default=float("nan")),
-                "e_theta_avg": mean(e_th), "e_theta_max": max(e_th, default=float("nan"))}
-    return tracking, {"e_p": float(np.hypot(*(last[:2] - final[:2]))), "e_theta": abs(float(wrap_angle(last[2] - final[2])))}
+@contextmanager
+def _stop_signals_interrupt():
+    """SIGTERM and SIGHUP end the loop as Ctrl-C does (the robot brought to rest, the run folder written; a second
+    one meanwhile is ignored), unless something handles them already (the ROS targets do, from before the loop)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    heard: list[int] = []
+
+    def interrupt(signum, frame):
+        if not heard:
+            heard.append(signum)
+            raise KeyboardInterrupt(signal.Signals(signum).name)
+
+    previous = {s: signal.signal(s, interrupt) for s in (signal.SIGTERM, signal.SIGHUP)
+                if signal.getsignal(s) is signal.SIG_DFL}
+    try:
+        yield
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
 
 
-def _cell(v) -> str:
-    if v is None:
-        return ""
-    v = float(v)
-    return "" if not math.isfinite(v) else repr(round(v, 9))
-
-
-def write_log(path: Path, log: RunLog, n: int) -> None:
-    truth = bool(log.rows) and log.rows[-1].true_pose is not None
-    with open(path, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(log_columns(n, true_pose=truth))
-        for r in log.rows:
-            i = r.info
-            icr = r.icr_world
-            e_p = float(np.hypot(*(i.chi[:2] - i.ref_pose[:2])))
-            e_th = abs(float(wrap_angle(i.chi[2] - i.ref_pose[2])))
-            w.writerow(
-                [_cell(r.t), i.state.value, *map(_cell, i.chi[:3]), *map(_cell, i.ref_pose), _cell(i.chi[4]),
-                 _cell(i.chi[5]), *map(_cell, i.u), *map(_cell, r.cmd.beta), *map(_cell, r.cmd.steer_rate),
-                 *map(_cell, r.cmd.drive_velocity), _cell(r.step_ms), _cell(i.solve_ms), _cell(i.kappa),
-                 _cell(None if icr is None else icr[0]), _cell(None if icr is None else icr[1]), _cell(r.slip),
-                 _cell(i.slack), _cell(i.stg_ms), _cell(i.linearise_ms), _cell(e_p), _cell(e_th)]
-                + ([*map(_cell, r.true_pose)] if truth else [])
-            )
-
-
-def _json_safe(obj):
-    if isinstance(obj, dict):
-        return {k: _json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, list):
-        return [_json_safe(v) for v in obj]
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
-
-
-def write_run_folder(out: Path, log: RunLog, summary: dict, robot_file: Path, trajectory_file: Path, n: int,
-                     extra_files: dict[str, Path] | None = None) -> None:
-    out.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(robot_file, out / "robot.yaml")
-    shutil.copyfile(trajectory_file, out / "trajectory.yaml")
-    for name, src in (extra_files or {}).items():
-        shutil.copyfile(src, out / name)
-    summary = {**summary, "robot_file": "robot.yaml", "trajectory_file": "trajectory.yaml"}
-    (out / SUMMARY_FILE).write_text(json.dumps(_json_safe(summary), indent=2) + "\n")
-    write_log(out / LOG_FILE, log, n)
-
-
-def new_run_dir(root: Path, robot: str, trajectory: str, solver: str) -> Path:
-    stamp = time.strftime("%Y%m%d-%H%M%S")
-    base = root / f"{stamp}-{robot}-{trajectory}-{solver}"
-    path, k = base, 1
-    while path.exists():
-        k += 1
-        path = Path(f"{base}-{k}")
-    return path
-
+def _failure_message(exc: BaseException) -> str:
+    if isinstance(exc, RunFailed):
+        return str(exc)
+    if isinstance(exc, KeyboardInterrupt):
+        return "interrupted; the robot was brought to rest"
+    if isinstance(exc, LogWriteFailed):
+        return f"{exc}; the robot was brought to rest"
+    return f"{type(exc).__name__} during the run: {exc}; the robot was brought to rest"

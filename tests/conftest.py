@@ -67,7 +67,7 @@ def run_in_sim(
         nmpc = scenario.controller.nmpc
         nmpc.backend = wrap_backend(nmpc.backend)
     target = make_target("sim", scenario, sim=sim)
-    log, summary = execute(scenario, target, solver, "sim")
+    log, summary = execute(scenario, target, solver, "sim", keep_rows=True)
     return scenario, log, summary
 
 

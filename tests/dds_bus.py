@@ -59,15 +59,29 @@ def quarter_turn(folder: Path) -> Path:
 
 def run_baseline(bus, controller: str, trajectory: Path) -> dict:
     """`swmrctl track --controller` against the bus's fake robot, whose wheels stand off the trajectory's start:
-    the summary, after checking the run's FSM states (NoICR first, Starting and Stopping for dfl only)."""
+    the summary, after checking the run's FSM states (NoICR first, Starting and Stopping for dfl only) and that
+    the exit status is its result's (0 only for a tracked trajectory: the kinematic baseline clamps its commands)."""
     bus.start_fake()
     track = bus.start_track("--trajectory", str(trajectory), "--controller", controller)
-    assert track.wait(timeout=60) == 0, bus.output("track")
+    status = track.wait(timeout=60)
     summary = json.loads((bus.tmp / "run" / "summary.json").read_text())
+    assert status == (0 if summary["result"]["ok"] else 1), bus.output("track")
     assert summary["target"] == bus.target and summary["controller"] == controller
     moving = ["Moving"] if controller == "kinematic" else ["Starting", "Moving", "Stopping"]
     assert summary["fsm_states"] == ["Ready", "NoICR", "Ready", *moving, "Ready"]
     return summary
+
+
+def assert_baseline_result(summary) -> None:
+    """dfl tracks; the kinematic baseline (a ROS-style twist follower) asks the wheels for more than they can (69
+    clamped commands and 4 flips on the short line, 325 clamped on a ros2_control base's quarter turn): exit 1,
+    though it ends on the goal."""
+    reasons = summary["result"]["reasons"]
+    if summary["controller"] == "dfl":
+        assert reasons == [], reasons
+    else:
+        assert summary["bounds"]["violations"] > 0 and reasons, reasons
+        assert all("beyond the wheel limits" in why or "steering flip" in why for why in reasons), reasons
 
 
 def wait_until(condition, timeout: float) -> None:

@@ -29,7 +29,7 @@ TOL = 1e-9
 def run(trajectory: str, controller: str = "nmpc", without=()):
     scenario = build_scenario("mpo700", trajectory, "clarabel-rti", controller=controller, without=without)
     target = make_target("sim", scenario)
-    log, summary = execute(scenario, target, "clarabel-rti", "sim")
+    log, summary = execute(scenario, target, "clarabel-rti", "sim", keep_rows=True)
     return log, summary
 
 

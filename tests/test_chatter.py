@@ -21,7 +21,8 @@ from swmrctl.app import build_scenario
 from swmrctl.estimation import WheelOdometry
 from swmrctl.interfaces import State, Target, WheelCommand
 from swmrctl.kinematics import WheelKinematics, wrap_angle
-from swmrctl.run import run_loop, summarize
+from swmrctl.run import run_loop
+from swmrctl.run_summary import summarize
 
 from conftest import ROOT, run_in_sim
 
@@ -106,7 +107,7 @@ def run_sampled(trajectory: str, beta=None, delay: float = 0.001, phase: float =
     beta = scenario.start_beta if beta is None else np.asarray(beta, float)
     target = SampledDrive(scenario.robot, scenario.reference.start_pose(), beta, delay, phase)
     tracker = scenario.tracker
-    log = run_loop(tracker, target, scenario.reference.duration + 30.0)
+    log = run_loop(tracker, target, scenario.reference.duration + 30.0, keep_rows=True)
     return scenario, log, summarize(log, tracker, {})
 
 

@@ -23,7 +23,8 @@ import pytest
 pytest.importorskip("cyclonedds")
 
 from dds_bus import (  # noqa: E402  (sets CYCLONEDDS_URI)
-    NO_ROS, Bus, Spy, assert_dry_run_table, assert_odometry_is_the_run, run_baseline, wait_until,
+    NO_ROS, Bus, Spy, assert_baseline_result, assert_dry_run_table, assert_odometry_is_the_run, run_baseline,
+    wait_until,
 )
 from dds_loopback import FASTDDS_LOOPBACK, ROS_PYTHON  # noqa: E402
 
@@ -165,6 +166,8 @@ def test_each_baseline_against_the_fake_drive(bus, controller):
 
     summary = run_baseline(bus, controller, short_line(bus.tmp))
     assert summary["tracking"]["e_p_max"] < 0.05 and summary["final"]["e_p"] < 0.02
+    assert_baseline_result(summary)
+
 
 
 @pytest.mark.skipif(not ROS_PYTHON.exists(), reason=NO_ROS)

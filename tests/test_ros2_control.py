@@ -17,8 +17,8 @@ import pytest
 pytest.importorskip("cyclonedds")
 
 from dds_bus import (  # noqa: E402  (sets CYCLONEDDS_URI)
-    NO_ROS, Bus, assert_dry_run_table, assert_odometry_is_the_run, last_logged_pose, quarter_turn, run_baseline,
-    wait_until,
+    NO_ROS, Bus, assert_baseline_result, assert_dry_run_table, assert_odometry_is_the_run, last_logged_pose,
+    quarter_turn, run_baseline, wait_until,
 )
 from dds_loopback import ROS_PYTHON  # noqa: E402
 
@@ -162,6 +162,7 @@ def test_each_baseline_on_the_fake_base(bus, controller):
     """--controller on a ros2_control base: the quarter turn, the wheels steered into its start first."""
     summary = run_baseline(bus, controller, quarter_turn(bus.tmp))
     assert summary["final"]["e_p"] < 0.02 and summary["tracking"]["e_p_max"] < 0.05
+    assert_baseline_result(summary)
 
 
 @pytest.mark.skipif(not ROS_PYTHON.exists(), reason=NO_ROS)

@@ -92,18 +92,20 @@ def test_measurement_noise_is_seeded():
 
 
 def test_the_true_pose_is_logged_beside_the_noisy_estimate(tmp_path):
-    from swmrctl.app import build_scenario, execute, make_target, save_run
+    from swmrctl.app import build_scenario, make_target, run_into
     from swmrctl.log_schema import TRUE_POSE_COLUMNS, read_log
+    from swmrctl.run_folder import RunFolder
 
     scenario = build_scenario("mpo700", "line", "clarabel-rti")
     target = make_target("sim", scenario, sim=SimOptions(noise_position=0.002, seed=3))
-    log, summary = execute(scenario, target, "clarabel-rti", "sim")
+    folder = RunFolder(tmp_path)
+    folder.check()
+    log, summary = run_into(folder, scenario, target, "clarabel-rti", "sim", keep_rows=True)
     truth = np.array([r.true_pose for r in log.rows])
     measured = np.array([r.info.chi[:3] for r in log.rows])
     assert 0.5e-3 < np.std(measured[:, 0] - truth[:, 0]) < 4e-3  # the estimate is noisy, the truth is not
     assert summary["tracking_true"]["e_p_avg"] != summary["tracking"]["e_p_avg"]
     assert summary["final_true"]["e_p"] <= 0.02
-    save_run(scenario, tmp_path, log, summary)
     _, columns = read_log(tmp_path / "log.csv", 4)
     header = (tmp_path / "log.csv").read_text().splitlines()[0].split(",")
     assert tuple(header[-3:]) == TRUE_POSE_COLUMNS

@@ -8,7 +8,8 @@ import pytest
 
 from hw.sim import SimOptions
 from swmrctl.interfaces import Bounds, Measurement, State, WheelCommand
-from swmrctl.run import RunLog, StepRow, clamp_command, summarize
+from swmrctl.run import RunLog, StepRow, clamp_command
+from swmrctl.run_summary import summarize
 from swmrctl.tracker import Tracker
 
 from conftest import FULL_RUN, PAPER, run_in_sim, shipped_data, write_file, write_yaml
@@ -44,6 +45,21 @@ def assert_guarantees(summary):
     assert summary["singularity"]["min_joint_speed"] > 0
     assert summary["final"]["e_p"] < 0.02
     assert summary["solver_failures"] == 0
+    assert summary["result"] == {"ok": True, "reasons": [], "completed": True}
+
+
+# Every shipped trajectory on every shipped robot; circle-fast is faster than the wheels of all but the MPO-700
+# (tri3, duo2, swerve3 end 7-8 cm off: test_run_folder).
+SHIPPED_RUNS = [(robot, trajectory) for robot in ("mpo700", "tri3", "duo2", "swerve3")
+                for trajectory in (*PAPER, "lemniscate", "line")] + [("mpo700", "circle-fast")]
+
+
+@pytest.mark.parametrize("robot, trajectory", SHIPPED_RUNS)
+def test_every_shipped_robot_tracks_every_shipped_trajectory(robot, trajectory):
+    """Exit 0 means tracked (issue 16): each of these ends within 2.3 mm and 0.019 rad of its final pose, with no
+    flip, no clamp, no solver failure."""
+    _, _, summary = run(robot, trajectory)
+    assert summary["result"] == {"ok": True, "reasons": [], "completed": True}, summary["result"]
 
 
 @pytest.mark.parametrize("trajectory", PAPER)
@@ -115,11 +131,11 @@ def test_start_without_icr_regulates_the_wheels_first(noicr_run):
 def test_the_summary_of_a_run_that_never_reached_moving_names_no_stop_rule(noicr_run):
     scenario = noicr_run[0]
     tracker = Tracker(scenario.controller, scenario.reference)
-    log = RunLog()
+    log = RunLog(tracker.period)
     for k in range(3):
         meas = Measurement(k * tracker.period, scenario.start_pose, np.array([0.3, -0.5, 1.0, 0.2]))
         cmd, info = tracker.step(meas)
-        log.rows.append(StepRow(meas.t, info, cmd, cmd, 0.0, 0.0, None))
+        log.add(StepRow(meas.t, info, cmd, cmd, 0.0, 0.0, None), violated=False)
     summary = summarize(log, tracker, {})
     assert summary["fsm_states"] == ["NoICR"] and summary["moving_ended_by"] is None
 

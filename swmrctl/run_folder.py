@@ -1,0 +1,206 @@
+"""The run folder on disk (docs/files.md, "Run folder"): checked before anything moves, made (or replaced whole)
+when the run starts, log.csv written as the run goes, summary.json last, whether the run succeeded or failed.
+
+log.csv is streamed: each step's row is formatted when it happens and the rows go to the file about once a
+second (FLUSH_INTERVAL), so that the log never stays in memory and a run cut short keeps what it ran. A write
+that fails (a full disk) ends the run (swmrctl.run.LogWriteFailed: the robot is brought to rest); the file is cut
+back to its last whole row, and the summary covers the rows it holds.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import re
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+from .errors import BadInput, RunFailed
+from .log_schema import LOG_FILE, SUMMARY_FILE, log_columns
+from .run import LogWriteFailed, StepRow
+
+FLUSH_INTERVAL = 1.0  # s between writes of log.csv
+ROBOT_COPY, TRAJECTORY_COPY = "robot.yaml", "trajectory.yaml"
+# What makes a folder a run folder (one that --force may replace): every run folder has its input copies.
+RUN_FOLDER_FILES = (SUMMARY_FILE, LOG_FILE, ROBOT_COPY)
+NAME_PART = 64  # characters of each name in a run folder's name
+
+
+def _cell(v) -> str:
+    if v is None:
+        return ""
+    v = float(v)
+    return "" if not math.isfinite(v) else repr(round(v, 9))
+
+
+def log_row(r: StepRow, e_p: float, e_theta: float, truth: bool) -> list[str]:
+    """The cells of one step's row of log.csv (log_schema.log_columns)."""
+    i = r.info
+    icr = r.icr_world
+    return ([_cell(r.t), i.state.value, *map(_cell, i.chi[:3]), *map(_cell, i.ref_pose), _cell(i.chi[4]),
+             _cell(i.chi[5]), *map(_cell, i.u), *map(_cell, r.cmd.beta), *map(_cell, r.cmd.steer_rate),
+             *map(_cell, r.cmd.drive_velocity), _cell(r.step_ms), _cell(i.solve_ms), _cell(i.kappa),
+             _cell(None if icr is None else icr[0]), _cell(None if icr is None else icr[1]), _cell(r.slip),
+             _cell(i.slack), _cell(i.stg_ms), _cell(i.linearise_ms), _cell(e_p), _cell(e_theta)]
+            + ([*map(_cell, r.true_pose)] if truth else []))
+
+
+class LogWriter:
+    """log.csv of an n-wheeled robot, row by row (swmrctl.run.LogSink). `rows`: the rows on disk; `error`: why
+    a write failed (None: none did)."""
+
+    def __init__(self, path: Path, n: int):
+        self.path, self.n = path, n
+        self._file = open(path, "wb", buffering=0)  # unbuffered: every write, and every error, is this class's
+        self._buffer = io.StringIO()
+        self._csv = csv.writer(self._buffer)
+        self._pending = 0  # rows in the buffer
+        self._size = 0  # bytes on disk, whole rows only
+        self._truth: bool | None = None  # the true pose's columns (known from the first row)
+        self._flushed_at = time.monotonic()
+        self.rows = 0
+        self.error: str | None = None
+
+    def write(self, row: StepRow, e_p: float, e_theta: float) -> None:
+        if self._truth is None:
+            self._truth = row.true_pose is not None
+            self._csv.writerow(log_columns(self.n, true_pose=self._truth))
+        self._csv.writerow(log_row(row, e_p, e_theta, self._truth))
+        self._pending += 1
+        if time.monotonic() - self._flushed_at >= FLUSH_INTERVAL:
+            self.flush()
+
+    def flush(self) -> None:
+        """Write the buffered rows; raises LogWriteFailed (the file cut back to its last whole row)."""
+        if self.error is not None:
+            raise LogWriteFailed(self.error)
+        data = memoryview(self._buffer.getvalue().encode("utf-8"))
+        try:
+            while data:
+                data = data[self._file.write(data):]
+        except OSError as exc:
+            self.error = f"cannot write {self.path} ({exc.strerror or exc})"
+            try:
+                os.ftruncate(self._file.fileno(), self._size)
+            except OSError:
+                pass
+            raise LogWriteFailed(self.error) from exc
+        self._size = self._file.tell()
+        self.rows += self._pending
+        self._pending = 0
+        self._buffer.seek(0)
+        self._buffer.truncate()
+        self._flushed_at = time.monotonic()
+
+    def close(self) -> None:
+        """Write what is buffered and close; never raises (see `rows` and `error`)."""
+        try:
+            if self.error is None:
+                self.flush()
+        except LogWriteFailed:
+            pass
+        finally:
+            self._file.close()
+
+
+def _json_safe(obj):
+    if isinstance(obj, dict):
+        return {k: _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_json_safe(v) for v in obj]
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+class RunFolder:
+    """One run's folder. `check` before anything moves (BadInput: a file, an existing folder without `replace`, a
+    folder that cannot be written); `start` when the run starts (an existing run folder replaced whole, the input
+    copies, the log); `finish` with the summary; `abandon` when the run never started."""
+
+    def __init__(self, path: Path, *, replace: bool = False, what: str | None = None):
+        self.path = Path(path)
+        self.replace = replace
+        self.what = what or f"run folder {self.path}"  # for messages: `--out DIR`, or the folder
+        self._created: list[Path] = []  # folders that `check` made (abandon removes them again)
+        self.log: LogWriter | None = None
+
+    def check(self) -> None:
+        path, what = self.path, self.what
+        if path.exists() and not path.is_dir():
+            raise BadInput(f"{what} is a file, not a folder: give a folder for the run")
+        if path.is_dir() and any(path.iterdir()):
+            if not self.replace:
+                raise BadInput(f"{what} already exists and is not empty: give a new folder, or add --force to "
+                               "replace it whole")
+            if not any((path / name).exists() for name in RUN_FOLDER_FILES):
+                raise BadInput(f"{what} is not a run folder (it has none of {', '.join(RUN_FOLDER_FILES)}): "
+                               "--force replaces only a run folder")
+        try:
+            missing = [p for p in (path, *path.parents) if not p.exists()]
+            for folder in reversed(missing):
+                folder.mkdir()
+                self._created.append(folder)
+            with tempfile.TemporaryFile(dir=path):  # a probe: the folder takes files
+                pass
+        except OSError as exc:
+            self.abandon()
+            raise BadInput(f"{what} cannot be written: {exc.strerror or exc}") from None
+
+    def start(self, inputs: dict[str, Path], n: int) -> LogWriter:
+        """Empty the folder (`replace`), copy the inputs (name in the folder -> file) and open the log."""
+        try:
+            if self.replace and any(self.path.iterdir()):
+                shutil.rmtree(self.path)
+                self.path.mkdir()
+            for name, src in inputs.items():
+                shutil.copyfile(src, self.path / name)
+            self.log = LogWriter(self.path / LOG_FILE, n)
+        except OSError as exc:
+            raise BadInput(f"{self.what} could not be prepared: {exc}; nothing was commanded") from None
+        return self.log
+
+    def finish(self, summary: dict) -> None:
+        """summary.json, written whole or not at all; raises RunFailed when it cannot be written."""
+        summary = {**summary, "robot_file": ROBOT_COPY, "trajectory_file": TRAJECTORY_COPY}
+        text = json.dumps(_json_safe(summary), indent=2) + "\n"
+        partial = self.path / f".{SUMMARY_FILE}.partial"
+        try:
+            partial.write_text(text, encoding="utf-8")
+            os.replace(partial, self.path / SUMMARY_FILE)
+        except OSError as exc:
+            partial.unlink(missing_ok=True)
+            raise RunFailed(f"cannot write {self.path / SUMMARY_FILE} ({exc.strerror or exc}); the robot is at "
+                            f"rest, and {self.path / LOG_FILE} holds {self.log.rows if self.log else 0} steps") from None
+
+    def abandon(self) -> None:
+        """Remove the folders `check` made, if they are still empty (the run never started)."""
+        for folder in reversed(self._created):
+            try:
+                folder.rmdir()
+            except OSError:
+                break
+        self._created = []
+
+
+def safe_name(name: str) -> str:
+    """`name` as a part of a folder's name: letters, digits, `.`, `_`, `+`, `-` (anything else, `/` and control
+    characters among them, becomes `_`), at most NAME_PART characters."""
+    return re.sub(r"[^\w.+-]", "_", name)[:NAME_PART] or "_"
+
+
+def new_run_dir(root: Path, robot: str, trajectory: str, solver: str) -> Path:
+    """A folder under `root` that does not exist yet, named by the time and the run's names (made safe: a name
+    never leads out of `root`)."""
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    base = root / "-".join([stamp, *map(safe_name, (robot, trajectory, solver))])
+    path, k = base, 1
+    while path.exists():
+        k += 1
+        path = Path(f"{base}-{k}")
+    return path

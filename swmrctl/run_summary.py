@@ -1,0 +1,175 @@
+"""summary.json of a run (docs/files.md, "Run folder"), made of its StepRecord, and its result: whether the run
+tracked the trajectory, and if not, why (the command line exits 1 then)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .interfaces import State
+from .log_schema import FINAL_TRUE, LIMIT_KEYS, MOVING_ENDED_BY, TRACKING_TRUE
+from .run import VIOLATION_TOLERANCE, RunLog
+from .run_steps import FLIP_THRESHOLD, pose_errors
+from .tracker import Tracker
+
+END_WINDOW = 2.0  # s: the summary's end_of_run covers the reference's last seconds and what follows them
+
+
+def _percentile(values: np.ndarray, q) -> float:
+    values = values[np.isfinite(values)]
+    return float(np.percentile(values, q)) if len(values) else float("nan")
+
+
+def _largest(values: np.ndarray) -> float:
+    return float(np.max(values)) if len(values) else float("nan")
+
+
+def _end_of_run(steps, tracker: Tracker) -> dict:
+    """The largest commands from END_WINDOW before the reference's end on (what paper Fig. 7 shows grow
+    when Stopping is removed): null when the reference never started."""
+    end = {"window_s": END_WINDOW, "steer_velocity_max_abs": None, "drive_velocity_max_abs": None}
+    if tracker.t_start is None:
+        return end
+    last = steps["t"] >= tracker.t_start + tracker.ref.duration - END_WINDOW
+    if np.any(last):
+        end["steer_velocity_max_abs"] = _largest(steps["steer_max"][last])
+        end["drive_velocity_max_abs"] = _largest(steps["drive_max"][last])
+    return end
+
+
+def _errors(steps, moving: np.ndarray, suffix: str, final: np.ndarray) -> tuple[dict, dict]:
+    """Table II's errors of the pose (`suffix` "": the one fed to the controller, "_true": the true one) over the
+    Moving steps against the reference, and of the last step's against `final`."""
+    e_p, e_th = steps["e_p" + suffix][moving], steps["e_theta" + suffix][moving]
+    mean = lambda v: float(np.mean(v)) if len(v) else float("nan")  # noqa: E731
+    tracking = {"e_p_avg": mean(e_p), "e_p_max": _largest(e_p), "e_theta_avg": mean(e_th), "e_theta_max": _largest(e_th)}
+    last = np.array([steps[name + suffix][-1] for name in ("x", "y", "theta")])
+    e_p_final, e_th_final = pose_errors(last, final)
+    return tracking, {"e_p": e_p_final, "e_theta": e_th_final}
+
+
+def _fsm_states(steps) -> list[str]:
+    states: list[str] = []
+    for state in steps.states():
+        if not states or states[-1] != state.value:
+            states.append(state.value)
+    return states
+
+
+def summarize(log: RunLog, tracker: Tracker, meta: dict) -> dict:
+    """The summary of the steps in `log`, with its `result` (of a run that failed before its first step: the
+    names, the counters and the result only)."""
+    steps = log.steps
+    if not len(steps):
+        summary = {**meta, "rate_hz": tracker.robot.control.rate_hz, "steps": 0, "fsm_states": [],
+                   MOVING_ENDED_BY: None, "events": [], **log.counters}
+        summary["result"] = result(summary, tracker, log)
+        return summary
+    moving = steps.mask(State.MOVING)
+    final = tracker.ref.final_pose()
+    bounds = tracker.robot.bounds
+    tracking, final_error = _errors(steps, moving, "", final)
+    truth = {}
+    if np.isfinite(steps["x_true"][-1]):
+        truth[TRACKING_TRUE], truth[FINAL_TRUE] = _errors(steps, moving, "_true", final)
+    t = steps["t"]
+    duration = float(t[-1] - t[0] + tracker.period)
+    step_ms = steps["step_ms"]
+    phases = {name: steps[name][moving] for name in ("stg_ms", "linearise_ms", "solve_ms")}
+    slip = steps["slip"]
+    summary = {
+        **meta,
+        "rate_hz": tracker.robot.control.rate_hz,
+        "steps": len(steps),
+        "duration_s": duration,
+        "fsm_states": _fsm_states(steps),
+        MOVING_ENDED_BY: tracker.moving_ended_by,
+        "tracking": tracking,
+        "final": final_error,
+        **truth,
+        "bounds": {
+            "drive_velocity_max_abs": _largest(steps["drive_max"]),
+            "steer_velocity_max_abs": _largest(steps["steer_max"]),
+            "drive_acceleration_max_abs": _largest(steps["accel"]),
+            "violations": log.violations,
+        },
+        "singularity": {
+            "min_joint_speed": float(np.min(steps["joint_speed"][moving])) if np.any(moving) else float("nan"),
+            "steering_flips": int(np.sum(steps["flips"])),
+        },
+        "timing_ms": {
+            "step_p50": _percentile(step_ms, 50),
+            "step_p99": _percentile(step_ms, 99),
+            "step_max": _largest(step_ms),
+            "stg_p50": _percentile(phases["stg_ms"], 50),
+            "linearise_p50": _percentile(phases["linearise_ms"], 50),
+            "solve_p50": _percentile(phases["solve_ms"], 50),
+            "solve_p99": _percentile(phases["solve_ms"], 99),
+            "rest_p50": _percentile(step_ms[moving] - phases["stg_ms"] - phases["linearise_ms"] - phases["solve_ms"], 50),
+        },
+        "end_of_run": _end_of_run(steps, tracker),
+        "timing": {"loop_wall_s": log.wall_s, "realtime_factor": duration / log.wall_s},
+        "solver_failures": int(np.sum(steps["failures"])),
+        "fallback_steps": int(np.sum(steps["fallbacks"])),
+        "slack_steps": int(np.sum(steps["slack"][moving] > VIOLATION_TOLERANCE)),
+        "slip_max": _largest(slip[np.isfinite(slip)]),
+        "geometry": {
+            "wheels": tracker.kinematics.positions.tolist(),
+            "caster_offset": tracker.kinematics.d,
+            "wheel_radius": tracker.robot.wheel_radius,
+        },
+        "limits": {key: list(getattr(bounds, key)) for key in LIMIT_KEYS},
+        "events": [{"t": round(t, 6), "event": e} for t, e in log.events],
+        **log.counters,
+    }
+    summary["result"] = result(summary, tracker, log)
+    return summary
+
+
+def never_tracked(summary: dict) -> str | None:
+    """Why the run failed when Moving ended at its first step for want of any plan (the NMPC failed from the
+    start: the paper's run without Starting), else None."""
+    from .tracker.fsm import NO_PLAN, NO_PLAN_SAFETY_STOP
+
+    if summary.get("moving_ended_by") not in (NO_PLAN, NO_PLAN_SAFETY_STOP) or "Moving" in summary["fsm_states"]:
+        return None  # Moving commanded the wheels at least once
+    failed = next((e["event"] for e in summary["events"] if e["event"].startswith("solver failed")), "no solution")
+    why = "the NMPC had no plan at Moving's first step"
+    if "starting" in summary.get("without", ()):
+        why += " (without Starting its initial state has v_1S = 0, where the decoupling matrix H is singular)"
+    return f"{why}: {failed}; the base was brought to rest without tracking"
+
+
+def result(summary: dict, tracker: Tracker, log: RunLog) -> dict:
+    """{"ok": whether the run tracked the trajectory, "reasons": why not, each a sentence, "completed": whether
+    it ran to its end (not cut short, its log whole)}. A run fails when it
+    ended early (log.failure: a watchdog, an interrupt, an error), when its log could not be written in full,
+    when the NMPC never had a plan or its plan ran out, when it ended farther from the final pose than
+    control.goal_distance / goal_angle (the pose fed to the controller: the true pose is not known on a robot),
+    when a wheel flipped, or when a command had to be clamped to the limits."""
+    from .tracker.fsm import NO_PLAN, NO_PLAN_SAFETY_STOP
+
+    ctl = tracker.ctl
+    reasons = [why for why in (log.failure, log.log_failure) if why]
+    if not summary["steps"]:
+        return {"ok": False, "reasons": reasons or ["no control step was run"], "completed": False}
+    tracked = never_tracked(summary)
+    if tracked:
+        reasons.append(tracked)
+    elif summary[MOVING_ENDED_BY] in (NO_PLAN, NO_PLAN_SAFETY_STOP):
+        reasons.append(f"the NMPC's plan ran out after {summary['solver_failures']} solver failures (Moving ended by "
+                       f"{summary[MOVING_ENDED_BY]}): the base was stopped before the end of the trajectory")
+    final = summary["final"]
+    if final["e_p"] > ctl.goal_distance:
+        reasons.append(f"it ended {final['e_p']:.3f} m from the final pose (more than control.goal_distance "
+                       f"{ctl.goal_distance:g} m)")
+    if final["e_theta"] > ctl.goal_angle:
+        reasons.append(f"it ended {final['e_theta']:.3f} rad off the final heading (more than control.goal_angle "
+                       f"{ctl.goal_angle:g} rad)")
+    flips = summary["singularity"]["steering_flips"]
+    if flips:
+        reasons.append(f"{flips} steering flip{'s' if flips > 1 else ''} (a wheel commanded more than "
+                       f"{FLIP_THRESHOLD:g} rad from where the previous command put it)")
+    violations = summary["bounds"]["violations"]
+    if violations:
+        reasons.append(f"{violations} command{'s' if violations > 1 else ''} beyond the wheel limits (clamped)")
+    return {"ok": not reasons, "reasons": reasons, "completed": not (log.failure or log.log_failure)}

@@ -1,0 +1,348 @@
+"""Exit status and run folders that tell the truth (issue 16 §5): exit 0 only for a tracked trajectory, a failed
+run's folder written and marked failed, `--out` and `--force`, a full disk mid-run, names that are no paths."""
+
+from __future__ import annotations
+
+import errno
+import json
+import os
+import signal
+import time
+
+import pytest
+import yaml
+
+from swmrctl import run_folder
+from swmrctl.log_schema import read_log
+from swmrctl.run_folder import LogWriter, safe_name
+from swmrctl.tracker import Tracker
+
+from conftest import FULL_RUN, edited, invoke, run_in_sim, shipped_data, shipped_text, write_file, write_yaml
+from test_nmpc import FailingBackend
+
+
+def track(*args: str):
+    return invoke("track", "-q", *args)
+
+
+def summary_of(folder) -> dict:
+    return json.loads((folder / "summary.json").read_text())
+
+
+def assert_failed_with_folder(result, folder, *needles: str) -> dict:
+    """Exit 1 with one message naming the run folder, no traceback; the folder holds the log and a summary of
+    as many steps, marked failed."""
+    assert result.exit_code == 1, result.output
+    text = " ".join(result.output.split())
+    assert "Traceback" not in result.output and f"the run folder is {folder}" in text, result.output
+    summary = summary_of(folder)
+    assert summary["result"]["ok"] is False and summary["result"]["reasons"]
+    for needle in needles:
+        assert needle in text and any(needle in why for why in summary["result"]["reasons"]), (needle, summary["result"])
+    _, columns = read_log(folder / "log.csv", len(summary["geometry"]["wheels"]))
+    assert len(columns["t"]) == summary["steps"]
+    return summary
+
+
+# ------------------------------------------------------------------------------- exit 0 means tracked
+
+
+def test_a_start_141_m_off_the_reference_exits_1_saying_why(tmp_path):
+    """Issue 16: exit 0 with 127.9 m final error and 1097 clamps."""
+    trajectory = write_file(tmp_path, "far.yaml", shipped_text("trajectory", "line") + "start_pose: [100.0, 100.0, 0.0]\n")
+    out = tmp_path / "run"
+    result = track("--robot", "duo2", "--trajectory", str(trajectory), "--out", str(out))
+    summary = assert_failed_with_folder(result, out, "m from the final pose (more than control.goal_distance 0.05 m)",
+                                        "beyond the wheel limits (clamped)")
+    assert "error: the run did not track the trajectory: it ended" in " ".join(result.output.split())
+    assert summary["final"]["e_p"] > 100 and summary["result"]["completed"] is True
+
+
+def test_a_robot_that_cannot_drive_exits_1(tmp_path):
+    """Issue 16: a robot with `drive_velocity: 1e-6` exited 0."""
+    robot = write_file(tmp_path, "slow.yaml", edited(shipped_text("robot", "duo2"),
+                                                     ("drive_velocity: 0.9", "drive_velocity: 1.0e-6")))
+    out = tmp_path / "run"
+    summary = assert_failed_with_folder(track("--robot", str(robot), "--trajectory", "line", "--out", str(out)), out,
+                                        "from the final pose", "beyond the wheel limits (clamped)")
+    assert summary["fsm_states"][-1] == "Ready"
+
+
+def test_the_infeasible_circle_names_every_criterion(tmp_path):
+    """circle-fast is faster than tri3's wheels: 8 cm and 0.13 rad off at the end, 2 flips, 1 clamped command."""
+    out = tmp_path / "run"
+    assert_failed_with_folder(track("--robot", "tri3", "--trajectory", "circle-fast", "--out", str(out)), out,
+                              "(more than control.goal_distance 0.05 m)", "(more than control.goal_angle 0.05 rad)",
+                              "steering flips (a wheel commanded more than 0.5 rad", "1 command beyond the wheel limits")
+
+
+def test_a_solver_failure_at_the_hand_over_fails_the_run():
+    """Issue 16: runs that stopped at once on a solver failure at hand-over, 2.2 m off, exited 0. The NMPC
+    solves Moving's first step only; its plan runs out and Stopping ends the run far from the end."""
+    _, _, summary = run_in_sim("mpo700", "circle-tangent", wrap_backend=lambda b: FailingBackend(b, fail_from=1))
+    assert summary["fsm_states"] == FULL_RUN and summary["moving_ended_by"] == "no_plan"
+    reasons = summary["result"]["reasons"]
+    assert summary["result"]["ok"] is False
+    assert any("the NMPC's plan ran out after" in why and "(Moving ended by no_plan)" in why for why in reasons)
+    assert any("from the final pose" in why for why in reasons)
+
+
+def test_isolated_solver_failures_do_not_fail_a_tracked_run():
+    """The previous plan carries the tracker over a few failed solves (test_nmpc): tracked, exit 0."""
+    _, _, summary = run_in_sim("mpo700", "circle-tangent",
+                               wrap_backend=lambda b: FailingBackend(b, fail={200, 201, 202, 500}))
+    assert summary["solver_failures"] == 4 and summary["result"] == {"ok": True, "reasons": [], "completed": True}
+
+
+def test_the_goal_tolerances_are_robot_file_keys(tmp_path):
+    robot = write_file(tmp_path, "strict.yaml", shipped_text("robot", "duo2").replace(
+        "control:", "control:\n  goal_distance: 0.0001", 1))
+    out = tmp_path / "run"
+    summary = assert_failed_with_folder(track("--robot", str(robot), "--trajectory", "line", "--out", str(out)), out,
+                                        "(more than control.goal_distance 0.0001 m)")
+    assert 0.0001 < summary["final"]["e_p"] < 0.002  # the shipped line ends 0.7 mm off
+    bad = write_file(tmp_path, "bad.yaml", shipped_text("robot", "duo2").replace("control:", "control:\n  goal_angle: 0", 1))
+    result = track("--robot", str(bad), "--trajectory", "line", "--out", str(tmp_path / "never"))
+    assert result.exit_code == 2 and "control.goal_angle" in result.output and "(0, 3.14159] rad" in result.output
+
+
+# --------------------------------------------------------------------------- a failed run keeps its folder
+
+
+def raise_(error):
+    def fault():
+        raise error
+    return fault
+
+
+def send(signum):
+    return lambda: os.kill(os.getpid(), signum)
+
+
+@pytest.mark.parametrize("fault, message", [
+    (raise_(FloatingPointError("injected")), "FloatingPointError during the run: injected; the robot was brought to rest"),
+    (raise_(KeyboardInterrupt()), "interrupted; the robot was brought to rest"),
+    (send(signal.SIGTERM), "interrupted; the robot was brought to rest"),
+    (send(signal.SIGHUP), "interrupted; the robot was brought to rest"),
+], ids=["exception", "ctrl-c", "sigterm", "sighup"])
+def test_a_run_that_fails_while_moving_keeps_its_folder_marked_failed(tmp_path, monkeypatch, fault, message):
+    step, calls = Tracker.step, []
+
+    def failing(self, meas):
+        calls.append(meas.t)
+        if len(calls) == 200:
+            fault()
+        return step(self, meas)
+
+    monkeypatch.setattr(Tracker, "step", failing)
+    out = tmp_path / "run"
+    summary = assert_failed_with_folder(track("--robot", "duo2", "--trajectory", "line", "--out", str(out)), out,
+                                        message)
+    assert summary["steps"] == 199 and summary["result"]["completed"] is False
+    assert {"robot.yaml", "trajectory.yaml"} <= {p.name for p in out.iterdir()}
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL and signal.getsignal(signal.SIGHUP) is signal.SIG_DFL
+
+
+# ----------------------------------------------------------------------------------------- --out, --force
+
+
+def stale_run_folder(folder):
+    """A run folder as an earlier run left it, with a report and a samples CSV."""
+    folder.mkdir()
+    for name in ("summary.json", "log.csv", "robot.yaml", "old-samples.csv"):
+        write_file(folder, name, "stale")
+    (folder / "report").mkdir()
+    write_file(folder / "report", "path.png", "stale")
+
+
+@pytest.fixture
+def no_target(monkeypatch):
+    """Fails the test if a target is made: the run folder's problems are found before anything could move."""
+    def refuse(*args, **kwargs):
+        raise AssertionError("a target was made")
+
+    monkeypatch.setattr("swmrctl.app.make_target", refuse)
+
+
+def test_an_existing_run_folder_is_refused_before_anything_moves(tmp_path, no_target):
+    out = tmp_path / "run"
+    stale_run_folder(out)
+    result = track("--robot", "duo2", "--trajectory", "line", "--out", str(out))
+    assert result.exit_code == 2, result.output
+    assert "already exists and is not empty" in result.output and "--force" in result.output
+    assert (out / "summary.json").read_text() == "stale" and (out / "report" / "path.png").exists()
+
+
+def test_force_replaces_an_existing_run_folder_whole(tmp_path):
+    out = tmp_path / "run"
+    stale_run_folder(out)
+    result = track("--robot", "duo2", "--trajectory", "line", "--out", str(out), "--force")
+    assert result.exit_code == 0, result.output
+    assert sorted(p.name for p in out.iterdir()) == ["log.csv", "robot.yaml", "summary.json", "trajectory.yaml"]
+    assert summary_of(out)["result"]["ok"] is True
+
+
+def test_a_failed_run_into_a_replaced_folder_leaves_no_summary_of_the_earlier_run(tmp_path, monkeypatch):
+    out = tmp_path / "run"
+    stale_run_folder(out)
+    monkeypatch.setattr(Tracker, "step", lambda self, meas: (_ for _ in ()).throw(FloatingPointError("at once")))
+    result = track("--robot", "duo2", "--trajectory", "line", "--out", str(out), "--force")
+    assert result.exit_code == 1 and "FloatingPointError during the run: at once" in result.output
+    summary = summary_of(out)
+    assert summary["steps"] == 0 and summary["result"]["ok"] is False and summary["robot"] == "duo2"
+    assert not (out / "report").exists() and not (out / "old-samples.csv").exists()
+    assert (out / "log.csv").read_text() == ""
+
+
+def a_file(tmp_path):
+    return write_file(tmp_path, "run", "a file")
+
+
+def under_a_file(tmp_path):
+    return write_file(tmp_path, "a-file", "a file") / "run"
+
+
+def a_folder_of_mine(tmp_path):
+    (tmp_path / "run").mkdir()
+    write_file(tmp_path / "run", "notes.txt", "mine")
+    return tmp_path / "run"
+
+
+@pytest.mark.parametrize("make, needle", [(a_file, "is a file, not a folder"), (under_a_file, "cannot be written"),
+                                          (a_folder_of_mine, "already exists and is not empty")])
+def test_an_out_that_cannot_be_a_run_folder_exits_2_before_anything_moves(tmp_path, no_target, make, needle):
+    out = make(tmp_path)
+    before = {str(p): p.read_bytes() if p.is_file() else None for p in tmp_path.rglob("*")}
+    result = track("--robot", "duo2", "--trajectory", "line", "--out", str(out))
+    assert result.exit_code == 2, result.output
+    assert needle in result.output and f"--out {out}" in " ".join(result.output.split())
+    assert "Traceback" not in result.output
+    assert {str(p): p.read_bytes() if p.is_file() else None for p in tmp_path.rglob("*")} == before
+
+
+def test_force_replaces_only_a_run_folder(tmp_path, no_target):
+    out = tmp_path / "mine"
+    out.mkdir()
+    write_file(out, "thesis.tex", "years of work")
+    result = track("--robot", "duo2", "--trajectory", "line", "--out", str(out), "--force")
+    assert result.exit_code == 2 and "is not a run folder" in result.output
+    assert (out / "thesis.tex").read_text() == "years of work"
+    assert track("--force").exit_code == 2
+
+
+def test_an_empty_existing_folder_is_used_as_it_is(tmp_path):
+    out = tmp_path / "run"
+    out.mkdir()
+    assert track("--robot", "duo2", "--trajectory", "line", "--out", str(out)).exit_code == 0
+    assert summary_of(out)["result"]["ok"] is True
+
+
+# ------------------------------------------------------------------------------------- a full disk mid-run
+
+
+class FullDisk:
+    """A log file on a disk that fills after `room` bytes: a write takes what fits, then raises ENOSPC."""
+
+    def __init__(self, file, room: int):
+        self.file, self.room = file, room
+
+    def write(self, data) -> int:
+        if self.room <= 0:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        taken = self.file.write(data[:self.room])
+        self.room -= taken
+        return taken
+
+    def __getattr__(self, name):
+        return getattr(self.file, name)
+
+
+def test_a_full_disk_mid_run_stops_the_robot_and_the_summary_claims_only_the_logged_steps(tmp_path, monkeypatch):
+    """Issue 16: a full disk cut log.csv at 173 rows with a traceback while summary.json claimed 2046 steps."""
+    real_open = open
+    monkeypatch.setattr(run_folder, "open", lambda path, *a, **kw: FullDisk(real_open(path, *a, **kw), 60_000),
+                        raising=False)
+    monkeypatch.setattr(run_folder, "FLUSH_INTERVAL", 0.0)  # every row written at once: a deterministic cut
+    rested = []
+    from hw.sim import Simulator
+
+    bring_to_rest = Simulator.bring_to_rest
+    monkeypatch.setattr(Simulator, "bring_to_rest", lambda self, beta: (rested.append(beta), bring_to_rest(self, beta)))
+    out = tmp_path / "run"
+    summary = assert_failed_with_folder(track("--robot", "duo2", "--trajectory", "line", "--out", str(out)), out,
+                                        "(No space left on device); the robot was brought to rest")
+    # every row is written as it comes here: the step whose row did not fit is the last the run took
+    assert (f"log.csv holds the first {summary['steps']} of the run's {summary['steps'] + 1} control steps (cannot "
+            f"write {out / 'log.csv'} (No space left on device)): the summary covers those") in summary["result"]["reasons"]
+    assert rested, "the robot was not brought to rest"
+    assert 50 < summary["steps"] < 927  # the run has 927 steps; the disk took the first rows only
+    assert (out / "log.csv").stat().st_size <= 60_000
+    assert (out / "log.csv").read_text().endswith("\n")  # no row cut in half
+    assert summary["result"]["completed"] is False
+
+
+def test_the_log_goes_to_disk_about_once_a_second(tmp_path, monkeypatch):
+    _, log, _ = run_in_sim("duo2", "line")
+    clock = [100.0]
+    monkeypatch.setattr(run_folder.time, "monotonic", lambda: clock[0])
+    writer = LogWriter(tmp_path / "log.csv", 2)
+    lines = lambda: len((tmp_path / "log.csv").read_text().splitlines())  # noqa: E731
+    for row in log.rows[:50]:
+        writer.write(row, 0.0, 0.0)
+    assert lines() == 0 and writer.rows == 0  # buffered
+    clock[0] += 1.01
+    writer.write(log.rows[50], 0.0, 0.0)
+    assert lines() == 52 and writer.rows == 51  # the header and every row so far
+    writer.write(log.rows[51], 0.0, 0.0)
+    writer.close()
+    assert lines() == 53 and writer.rows == 52 and writer.error is None
+
+
+def test_a_run_keeps_no_step_objects_unless_asked(tmp_path):
+    from swmrctl.app import build_scenario, execute, make_target
+
+    scenario = build_scenario("duo2", "line", "clarabel-rti")
+    log, summary = execute(scenario, make_target("sim", scenario), "clarabel-rti", "sim")
+    assert log.rows == [] and len(log) == summary["steps"] == 927
+
+
+# ---------------------------------------------------------------------------- names that are no paths
+
+
+@pytest.mark.parametrize("name", ["../../escaped", "a/b", "/etc/cron.d/x", "..", "x y\\z"])
+def test_a_name_never_leads_the_run_folder_out_of_runs(tmp_path, monkeypatch, name):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "work").mkdir()
+    monkeypatch.chdir(tmp_path / "work")
+    robot = shipped_data("robot", "duo2")
+    robot["name"] = name
+    path = write_yaml(tmp_path / "work", "robot.yaml", robot)
+    assert track("--robot", str(path), "--trajectory", "line").exit_code == 0
+    runs = list((tmp_path / "work" / "runs").iterdir())
+    assert len(runs) == 1 and runs[0].parent == tmp_path / "work" / "runs" and "/" not in runs[0].name
+    assert summary_of(runs[0])["robot"] == name
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["work"]
+    assert sorted(p.name for p in (tmp_path / "work").iterdir()) == ["robot.yaml", "runs"]
+
+
+@pytest.mark.parametrize("kind, key", [("robot", "name"), ("trajectory", "name")])
+@pytest.mark.parametrize("text", ['"duo\\0two"', '"line\\x07"', '"a\\nb"'])
+def test_a_name_with_control_characters_exits_2_naming_file_and_key(tmp_path, kind, key, text):
+    data = yaml.safe_dump(shipped_data(kind, "duo2" if kind == "robot" else "line"), sort_keys=False)
+    data = "\n".join(f"name: {text}" if line.startswith("name:") else line for line in data.splitlines()) + "\n"
+    path = write_file(tmp_path, f"{kind}.yaml", data)
+    args = ["--robot", str(path), "--trajectory", "line"] if kind == "robot" else ["--robot", "duo2", "--trajectory", str(path)]
+    result = track(*args, "--out", str(tmp_path / "run"))
+    assert result.exit_code == 2, result.output
+    assert path.name in result.output and f"`{key}`" in result.output and "control character" in result.output
+    assert "Traceback" not in result.output and not (tmp_path / "run").exists()
+
+
+def test_safe_name_keeps_letters_digits_and_dots_only():
+    assert safe_name("../a/b") == ".._a_b" and safe_name("mpo700") == "mpo700" and safe_name("") == "_"
+    assert safe_name("x" * 500) == "x" * 64 and safe_name("é-1.2+") == "é-1.2+"
+
+
+def test_runs_folder_names_keep_the_time_first(tmp_path):
+    path = run_folder.new_run_dir(tmp_path, "../r", "t", "s")
+    assert path.parent == tmp_path and path.name.endswith("-.._r-t-s") and path.name[:8] == time.strftime("%Y%m%d")
