@@ -346,3 +346,26 @@ def test_safe_name_keeps_letters_digits_and_dots_only():
 def test_runs_folder_names_keep_the_time_first(tmp_path):
     path = run_folder.new_run_dir(tmp_path, "../r", "t", "s")
     assert path.parent == tmp_path and path.name.endswith("-.._r-t-s") and path.name[:8] == time.strftime("%Y%m%d")
+
+
+@pytest.mark.parametrize("where", ["swmrctl.app.build_scenario", "swmrctl.app.make_target"])
+def test_ctrl_c_outside_a_run_exits_130_and_leaves_no_folder(tmp_path, monkeypatch, where):
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(where, interrupted)
+    out = tmp_path / "new" / "run"
+    result = track("--robot", "duo2", "--trajectory", "line", "--out", str(out))
+    assert result.exit_code == 130
+    assert "interrupted while no run was under way (nothing was moving)" in result.output
+    assert not (tmp_path / "new").exists()  # the folder made for the run is gone again
+
+
+def test_a_comparison_row_says_when_its_run_did_not_track():
+    from swmrctl.compare import CONTROLLER_TABLE, _cells
+
+    _, _, summary = run_in_sim("tri3", "circle-fast")
+    markdown = _cells(CONTROLLER_TABLE, ["nmpc", "clarabel-rti"], summary, "", markdown=True)[2]
+    assert markdown.startswith("not tracked: it ended 0.08") and markdown.endswith("(and 3 more)")
+    csv_cell = _cells(CONTROLLER_TABLE, ["nmpc", "clarabel-rti"], summary, "", markdown=False)[2]
+    assert csv_cell == "not tracked: " + "; ".join(summary["result"]["reasons"])
