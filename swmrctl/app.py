@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .errors import BadInput, RunFailed
+from .errors import BadInput, Interrupted, RunFailed
 
 if TYPE_CHECKING:
     from hw.mujoco_sim import MujocoOptions
@@ -203,7 +203,7 @@ def run_into(folder: RunFolder, scenario: Scenario, target: Target, solver: str,
         log, summary = execute(scenario, target, solver, target_name, progress, sink=sink, keep_rows=keep_rows)
     except LoopFailed as exc:
         folder.finish(exc.summary)
-        raise RunFailed(f"{exc}; the run folder is {folder.path}") from None
+        raise (Interrupted if exc.interrupted else RunFailed)(f"{exc}; the run folder is {folder.path}") from None
     folder.finish(summary)
     return log, summary
 

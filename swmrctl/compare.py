@@ -13,7 +13,7 @@ from pathlib import Path
 
 import solvers as registry
 
-from .errors import BadInput, RunFailed
+from .errors import BadInput, Interrupted, RunFailed
 
 # (column, unit, how to read it from a summary, Markdown format)
 COLUMNS = [
@@ -94,6 +94,8 @@ def _run_one(robot: str, trajectory: str, solver: str, folder: Path, controller:
     target = make_target("sim", scenario)
     try:
         _, summary = run_into(run_folder, scenario, target, solver, "sim")
+    except Interrupted:
+        raise  # the whole command stops
     except RunFailed as exc:
         return None, str(exc)
     finally:

@@ -11,3 +11,8 @@ class BadInput(Exception):
 class RunFailed(RuntimeError):
     """The robot or the run failed: a robot that does not answer, or a failure while the robot moved (it has been
     brought to rest first)."""
+
+
+class Interrupted(RunFailed):
+    """The run was interrupted (Ctrl-C, SIGTERM, SIGHUP; the robot brought to rest): a command that makes several
+    runs (compare, paper) stops too."""

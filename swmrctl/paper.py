@@ -26,7 +26,7 @@ from pathlib import Path
 import solvers as registry
 
 from .baselines import CONTROLLERS
-from .errors import BadInput, RunFailed
+from .errors import BadInput, Interrupted, RunFailed
 from .log_schema import SUMMARY_FILE
 
 TABLE2_TARGETS = ("sim", "mujoco")  # the targets Table II is measured on, those installed (module docstring)
@@ -160,6 +160,8 @@ def _make(run: PaperRun, scenarios: Scenarios, folder: Path) -> str:
     target = make_target(run.target, scenario)
     try:
         run_into(run_folder, scenario, target, scenarios.solver, run.target)
+    except Interrupted:
+        raise  # the whole command stops
     except RunFailed as exc:
         return str(exc)
     finally:

@@ -89,11 +89,12 @@ class RunLog:
 
 class LoopFailed(RunFailed):
     """The run failed while the robot moved (it was brought to rest first); `log` holds the steps so far, and
-    `summary` their summary once the caller has made it."""
+    `summary` their summary once the caller has made it; `interrupted`: by Ctrl-C, SIGTERM or SIGHUP."""
 
-    def __init__(self, message: str, log: RunLog):
+    def __init__(self, message: str, log: RunLog, interrupted: bool = False):
         super().__init__(message)
         self.log = log
+        self.interrupted = interrupted
         self.summary: dict | None = None
 
 
@@ -158,7 +159,7 @@ def run_loop(
                 target.bring_to_rest(last.beta)
             log.wall_s = time.perf_counter() - loop_start
             log.failure = _failure_message(exc)
-            raise LoopFailed(log.failure, log) from exc
+            raise LoopFailed(log.failure, log, isinstance(exc, KeyboardInterrupt)) from exc
         finally:
             log.counters = target.counters()
             if gc_was_enabled:

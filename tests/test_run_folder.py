@@ -369,3 +369,21 @@ def test_a_comparison_row_says_when_its_run_did_not_track():
     assert markdown.startswith("not tracked: it ended 0.08") and markdown.endswith("(and 3 more)")
     csv_cell = _cells(CONTROLLER_TABLE, ["nmpc", "clarabel-rti"], summary, "", markdown=False)[2]
     assert csv_cell == "not tracked: " + "; ".join(summary["result"]["reasons"])
+
+
+def test_an_interrupt_stops_a_comparison_not_just_its_run(tmp_path, monkeypatch):
+    step, calls = Tracker.step, []
+
+    def interrupted(self, meas):
+        calls.append(meas.t)
+        if len(calls) == 100:
+            raise KeyboardInterrupt
+        return step(self, meas)
+
+    monkeypatch.setattr(Tracker, "step", interrupted)
+    out = tmp_path / "cmp"
+    result = invoke("compare", "--solvers", "clarabel-rti,daqp-rti", "--robot", "duo2", "--trajectory", "line",
+                    "--out", str(out), "--no-report")
+    assert result.exit_code == 1 and "interrupted; the robot was brought to rest" in result.output, result.output
+    assert summary_of(out / "clarabel-rti")["result"]["completed"] is False
+    assert not (out / "daqp-rti").exists() and not (out / "comparison.md").exists()
