@@ -33,7 +33,7 @@ from swmrctl.interfaces import Bounds, WheelCommand
 from swmrctl.kinematics import WheelKinematics, wrap_angle
 
 from .joint_map import JointMap
-from .ros_target import QOS
+from .ros_dds import QOS
 from .ros_types import Header, JointState, Time, dds_topic
 from .sim import Simulator
 

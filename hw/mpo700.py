@@ -5,7 +5,7 @@ swmrctl takes the place of Neobotix's kinematics node (`neo_omnidrive_node`) and
 
 - out: `drives/joint_trajectory` (trajectory_msgs/JointTrajectory), one point per control step: for every
   wheel its drive joint's velocity [rad/s] and its steer joint's position [rad], the angle the wheel is
-  to have reached at the end of the period; and, as neo_omnidrive_node did, `odom` and `/tf` (ros_target.py);
+  to have reached at the end of the period; and, as neo_omnidrive_node did, `odom` and `/tf` (odometry_out.py);
 - in: `drives/joint_states` (sensor_msgs/JointState): steering angles, and through wheel odometry the pose
   and body twist (`swmrctl.estimation`); `emergency_stop_state` (neo_msgs2/EmergencyStopState).
 
@@ -22,7 +22,8 @@ import time
 
 from swmrctl.interfaces import WheelCommand
 
-from .ros_target import RosTarget, refuse_non_finite
+from .ros_dds import refuse_non_finite
+from .ros_target import RosTarget
 from .ros_types import (
     EMERGENCY_STATE_NAMES,
     EMFREE,

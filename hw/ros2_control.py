@@ -24,7 +24,8 @@ import numpy as np
 
 from swmrctl.interfaces import WheelCommand
 
-from .ros_target import RosTarget, refuse_non_finite
+from .ros_dds import refuse_non_finite
+from .ros_target import RosTarget
 from .ros_types import Bool, Float64MultiArray
 
 

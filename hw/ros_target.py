@@ -26,18 +26,15 @@ topics (commands out, an e-stop in) and how a wheel command becomes its messages
 
 from __future__ import annotations
 
-import math
 import signal
 import threading
 import time
 
 import numpy as np
-from cyclonedds.core import Policy, Qos
 from cyclonedds.domain import DomainParticipant
 from cyclonedds.pub import DataWriter
 from cyclonedds.sub import DataReader
 from cyclonedds.topic import Topic
-from cyclonedds.util import duration
 
 from swmrctl.config import RobotConfig
 from swmrctl.estimation import OdometryUntrusted, StampCheck, WheelOdometry
@@ -45,32 +42,11 @@ from swmrctl.interfaces import Measurement, Target, TargetUnavailable, WheelComm
 from swmrctl.kinematics import WheelKinematics
 
 from .joint_map import JointMap
+from .odometry_out import OdometryOut
+from .ros_dds import QOS, refuse_non_finite
 from .ros_options import RosOptions
-from .ros_types import (
-    Header,
-    JointState,
-    Odometry,
-    Point,
-    Pose,
-    PoseWithCovariance,
-    Quaternion,
-    TFMessage,
-    Time,
-    Transform,
-    TransformStamped,
-    Twist,
-    TwistWithCovariance,
-    Vector3,
-    dds_topic,
-)
+from .ros_types import JointState, Time, dds_topic
 
-# Reliable, volatile, keep-last 10 on every topic: what ROS 2's default QoS profile is, and what the drivers,
-# ros2_control's controllers and tf2's listeners accept.
-QOS = Qos(
-    Policy.Reliability.Reliable(duration(milliseconds=100)),
-    Policy.Durability.Volatile,
-    Policy.History.KeepLast(10),
-)
 POLL = 0.01  # s, between looks at the topics while connecting
 # What stops a run like Ctrl-C: the terminal closing (SIGHUP) and a service manager (SIGTERM) too.
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
@@ -95,57 +71,6 @@ class ControlLoopStalled(RuntimeError):
 
 class EmergencyStop(RuntimeError):
     """The robot's emergency stop is not free."""
-
-
-def covariance(diagonal) -> list[float]:
-    """A row-major 6x6 covariance with this diagonal."""
-    matrix = [0.0] * 36
-    for k, value in enumerate(diagonal):
-        matrix[7 * k] = float(value)
-    return matrix
-
-
-def refuse_non_finite(what: str, *values) -> None:
-    """Raise ValueError, before anything is sent, if any of the values is not finite."""
-    if not all(np.all(np.isfinite(np.asarray(v, float))) for v in values):
-        raise ValueError(f"{what} is not finite; it was not sent")
-
-
-class OdometryOut:
-    """nav_msgs/Odometry on `hardware.odometry.topic`, and the odom -> base transform on its `tf_topic`."""
-
-    def __init__(self, participant: DomainParticipant, config, namespace: str):
-        self.config = config
-        self.topic = dds_topic(namespace, config.topic)
-        self.tf_topic = dds_topic(namespace, config.tf_topic) if config.broadcast_tf else None
-        self._pose_covariance = covariance(config.pose_covariance_diagonal)
-        self._twist_covariance = covariance(config.twist_covariance_diagonal)
-        self._odometry = DataWriter(participant, Topic(participant, self.topic, Odometry, qos=QOS), qos=QOS)
-        self._tf = None if self.tf_topic is None else DataWriter(
-            participant, Topic(participant, self.tf_topic, TFMessage, qos=QOS), qos=QOS)
-
-    def messages(self, stamp: Time, pose, twist) -> tuple[Odometry, TFMessage]:
-        """The odometry (pose in the odom frame, body twist in the base frame) and the transform of one step."""
-        x, y, theta = (float(v) for v in pose)
-        vx, vy, omega = (float(v) for v in twist)
-        # A rotation by theta about z.
-        rotation = Quaternion(0.0, 0.0, math.sin(0.5 * theta), math.cos(0.5 * theta))
-        c = self.config
-        odometry = Odometry(
-            Header(stamp, c.odom_frame), c.base_frame,
-            PoseWithCovariance(Pose(Point(x, y, 0.0), rotation), list(self._pose_covariance)),
-            TwistWithCovariance(Twist(Vector3(vx, vy, 0.0), Vector3(0.0, 0.0, omega)), list(self._twist_covariance)),
-        )
-        transform = TransformStamped(Header(stamp, c.odom_frame), c.base_frame,
-                                     Transform(Vector3(x, y, 0.0), rotation))
-        return odometry, TFMessage([transform])
-
-    def publish(self, stamp: Time, pose, twist) -> None:
-        refuse_non_finite("the odometry", pose, twist)
-        odometry, tf = self.messages(stamp, pose, twist)
-        self._odometry.write(odometry)
-        if self._tf is not None:
-            self._tf.write(tf)
 
 
 class RosTarget(Target):

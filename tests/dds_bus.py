@@ -33,7 +33,7 @@ from cyclonedds.sub import DataReader  # noqa: E402
 from cyclonedds.topic import Topic  # noqa: E402
 
 from hw.ros_options import RosOptions  # noqa: E402
-from hw.ros_target import QOS  # noqa: E402
+from hw.ros_dds import QOS  # noqa: E402
 from hw.ros_types import dds_topic  # noqa: E402
 
 DOMAINS = iter(random.Random().sample(range(1, 233), 232))

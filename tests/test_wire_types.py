@@ -45,7 +45,7 @@ from cyclonedds.sub import DataReader  # noqa: E402
 from cyclonedds.topic import Topic  # noqa: E402
 
 import hw.ros_types as rt  # noqa: E402
-from hw.ros_target import QOS  # noqa: E402
+from hw.ros_dds import QOS  # noqa: E402
 from swmrctl.config import load_robot  # noqa: E402
 
 NODE = REPO / "tests" / "ros_wire_node.py"
