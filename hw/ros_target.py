@@ -37,32 +37,22 @@ from cyclonedds.sub import DataReader
 from cyclonedds.topic import Topic
 
 from swmrctl.config import RobotConfig
-from swmrctl.estimation import OdometryUntrusted, StampCheck, WheelOdometry
+from swmrctl.estimation import OdometryUntrusted, WheelOdometry
 from swmrctl.interfaces import Measurement, Target, TargetUnavailable, WheelCommand
 from swmrctl.kinematics import WheelKinematics
 
 from .joint_map import JointMap
+from .joint_states import JointStateIntake, JointStatesLost, UnknownJoints
 from .odometry_out import OdometryOut
 from .ros_dds import QOS, refuse_non_finite
 from .ros_options import RosOptions
-from .ros_types import JointState, Time, dds_topic
+from .ros_types import JointState, dds_topic
 
 POLL = 0.01  # s, between looks at the topics while connecting
 # What stops a run like Ctrl-C: the terminal closing (SIGHUP) and a service manager (SIGTERM) too.
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-# Wheel speeds, commanded or reported, that change the joint states measurably within frozen_joint_state_timeout.
-MOVING_DRIVE = 0.02  # m/s
-MOVING_STEER = 0.1  # rad/s
 # A shipped robot file of each hardware.interface, for messages.
 EXAMPLES = {"neobotix": "hw/robots/mpo700.yaml", "ros2_control": "hw/robots/swerve3.yaml"}
-
-
-class JointStatesLost(RuntimeError):
-    """The robot's joint states stopped arriving, went stale, froze, or carry values that are not finite."""
-
-
-class UnknownJoints(JointStatesLost):
-    """The joint states do not name the robot file's joints (the robot file does not describe this robot)."""
 
 
 class ControlLoopStalled(RuntimeError):
@@ -97,10 +87,7 @@ class RosTarget(Target):
         self.n = robot.n
         self.period = 1.0 / robot.control.rate_hz
         self.dry_run = dry_run
-        self.joint_state_timeout = hw.joint_state_timeout
         self.emergency_stop_timeout = hw.emergency_stop_timeout
-        self.clock_tolerance = hw.clock_tolerance
-        self.frozen_timeout = hw.frozen_joint_state_timeout
         self.control_overrun = hw.control_overrun
         self.joints = JointMap.from_robot(robot)
         self.namespace = hw.namespace if namespace is None else namespace
@@ -108,21 +95,7 @@ class RosTarget(Target):
                        for key, value in hw.topics.model_dump().items() if value is not None}
         self.where = f"ROS_DOMAIN_ID {domain_id}, namespace '{self.namespace}'"
         self.odometry = WheelOdometry(WheelKinematics(robot.positions, robot.caster_offset), start_pose)
-        # Joint states are integrated only with stamps the clock bears out, at most a timeout apart.
-        self.stamps = StampCheck(hw.clock_tolerance, hw.joint_state_timeout, hw.rejected_stamp_limit,
-                                 hw.stamp_window)
-        self.slip = float("nan")
-        self.rolling_angle = np.zeros(self.n)  # last measured wheel angles [rad]
-        self._index: tuple[tuple[str, ...], np.ndarray] | None = None  # joint name order -> our joints' indices
-        self._joint_state_at: float | None = None  # monotonic time of the last joint state (after a first accepted)
-        self._joint_state_stamp = Time()  # its stamp, for the odometry out
-        self._joint_values: tuple | None = None  # the last joint state's positions and velocities
-        self._changed_at = 0.0  # monotonic time they last changed
-        self._reported_motion = False  # whether the last joint state has a wheel moving
-        # Since the joint values last changed: how far the commands would have moved a joint, in s at the speeds
-        # MOVING_DRIVE, MOVING_STEER, and the monotonic time of the first command that moves one at all.
-        self._commanded_travel = 0.0
-        self._commanded_since: float | None = None
+        self.intake = JointStateIntake(hw, self.joints, self.topics["joint_states"], self.odometry, self.period)
         self._last_measure: float | None = None  # monotonic time of the last control step's measure
         self._commanded = False  # a command has been published
         self._step_measured = False  # measured since the last command: the next command is a control step's
@@ -202,6 +175,16 @@ class RosTarget(Target):
         return cmd.beta + cmd.steer_rate * self.period
 
     # ------------------------------------------------------------------ receiving
+    @property
+    def slip(self) -> float:
+        """The wheel odometry's last slip [m/s] (NaN before a first accepted joint state)."""
+        return self.intake.slip
+
+    @property
+    def rolling_angle(self) -> np.ndarray:
+        """The last measured wheel angles [rad], never NaN."""
+        return self.intake.rolling_angle
+
     def _connect(self, timeout: float) -> None:
         """Wait until the joint states (and what the subclass waits for) arrive and the commands have readers."""
         deadline = time.monotonic() + timeout
@@ -213,7 +196,7 @@ class RosTarget(Target):
                 raise TargetUnavailable(f"{exc}. Nothing was commanded.",
                                         bad_input=isinstance(exc, UnknownJoints)) from None
             missing = []
-            if self._joint_state_at is None:
+            if self.intake.received_at is None:
                 missing.append(f"no joint states on {self.topics['joint_states']}")
             missing += self._waiting_for()
             for writer in self._writers:
@@ -232,53 +215,10 @@ class RosTarget(Target):
                     "Nothing was commanded.")
             time.sleep(POLL)
 
-    def _joint_indices(self, names: list[str]) -> np.ndarray:
-        key = tuple(names)
-        if self._index is None or self._index[0] != key:
-            absent = self.joints.absent(names)
-            if absent:
-                raise UnknownJoints(
-                    f"the joint states on {self.topics['joint_states']} lack the joints {', '.join(absent)} "
-                    f"named in the robot file's hardware.wheels (they have: {', '.join(names)})")
-            self._index = (key, self.joints.indices(names))
-        return self._index[1]
-
-    def _take_joint_state(self, msg: JointState) -> None:
-        k = self._joint_indices(msg.name)
-        if max(k) >= min(len(msg.position), len(msg.velocity)):
-            raise JointStatesLost(f"a joint state on {self.topics['joint_states']} lacks positions or velocities")
-        position, velocity = np.asarray(msg.position, float)[k], np.asarray(msg.velocity, float)[k]
-        # Steering positions and all velocities feed the odometry (a drive joint's position is not needed).
-        unknown = [name for name, ok in zip(self.joints.names, np.isfinite(velocity)) if not ok]
-        unknown += [name for name, ok in zip(self.joints.steer_joints, np.isfinite(position[1::2])) if not ok]
-        if unknown:
-            raise JointStatesLost(f"a joint state on {self.topics['joint_states']} has no finite position or "
-                                  f"velocity for {', '.join(unknown)}")
-        received, clock = time.monotonic(), time.time()
-        if self._joint_state_at is not None:
-            self._joint_state_at = received  # the joint states arrive (whether their stamps are accepted or not)
-        # Integrate with the driver's stamps (they date the encoder readings), if the clock bears them out.
-        stamp = msg.header.stamp.seconds()
-        if not self.stamps.accept(stamp, clock):
-            return
-        wheels = self.joints.to_wheels(position, velocity)
-        # The drive joints' positions are not used but sent back (the driver ignores them): never a NaN.
-        self.rolling_angle = np.nan_to_num(wheels.rolling_angle)
-        self.odometry.update(stamp, wheels.beta, wheels.steer_rate, wheels.drive_velocity)
-        self.slip = self.odometry.slip
-        self._joint_state_at = received
-        self._joint_state_stamp = msg.header.stamp
-        values = (position.tobytes(), velocity.tobytes())
-        if values != self._joint_values:
-            self._joint_values, self._changed_at = values, received
-            self._commanded_travel, self._commanded_since = 0.0, None
-        self._reported_motion = bool(np.any(np.abs(wheels.drive_velocity) >= MOVING_DRIVE)
-                                     or np.any(np.abs(wheels.steer_rate) >= MOVING_STEER))
-
     def _receive(self) -> None:
         for msg in self._joint_states.take(N=100):
             if isinstance(msg, JointState):
-                self._take_joint_state(msg)
+                self.intake.take(msg)
         self._take_extra()
 
     # ------------------------------------------------------------------ Target
@@ -293,45 +233,21 @@ class RosTarget(Target):
                 f"(more than hardware.control_overrun {self.control_overrun:g} s late)")
         if last is None:
             # The first step: the odometry was not used until now, so the time since connecting is no gap.
-            self.stamps.resume()
-
-    def _check_joint_states(self) -> None:
-        now = time.monotonic()
-        topic = self.topics['joint_states']
-        age = now - self._joint_state_at
-        if age > self.joint_state_timeout:
-            raise JointStatesLost(
-                f"no joint state on {topic} for {age:.2f} s "
-                f"(hardware.joint_state_timeout {self.joint_state_timeout:g} s)")
-        sent = time.time() - self.stamps.stamp
-        if sent > self.joint_state_timeout + self.clock_tolerance:
-            raise JointStatesLost(
-                f"the newest joint state on {topic} was stamped {sent:.2f} s ago (hardware.joint_state_timeout "
-                f"{self.joint_state_timeout:g} s + clock_tolerance {self.clock_tolerance:g} s)")
-        # Frozen: unchanged for the timeout while they report a wheel moving, or while the commands would have
-        # moved one as far as the threshold speeds do in the timeout.
-        frozen = now - self._changed_at
-        told = self._commanded_since is not None and self._commanded_travel >= self.frozen_timeout
-        if frozen > self.frozen_timeout and (self._reported_motion or told):
-            frozen = frozen if self._reported_motion else min(frozen, now - self._commanded_since)
-            if frozen > self.frozen_timeout:
-                raise JointStatesLost(
-                    f"the joint states on {topic} have not changed for {frozen:.2f} s while the wheels move or are "
-                    f"told to (hardware.frozen_joint_state_timeout {self.frozen_timeout:g} s): a stale publisher?")
+            self.intake.stamps.resume()
 
     def measure(self) -> Measurement:
         if not self.dry_run:
             self._check_loop()
             self._step_measured = True
         self._receive()
-        self._check_joint_states()
+        self.intake.check()
         # A dry run sends nothing, so it may look at a robot whose e-stop is pressed (describe shows it).
         reason = None if self.dry_run else (self._stop_reason() or self._silent_emergency_stop())
         if reason is not None:
             raise EmergencyStop(reason)
         meas = self.odometry.measurement(time.monotonic() - self.t0)
         if self.odometry_out is not None:
-            self.odometry_out.publish(self._joint_state_stamp, meas.pose, meas.twist)
+            self.odometry_out.publish(self.intake.stamp, meas.pose, meas.twist)
         return meas
 
     def command(self, cmd: WheelCommand) -> None:
@@ -347,12 +263,7 @@ class RosTarget(Target):
                     f"the control loop stalled: {late:.3f} s between a step's measurement and its command "
                     f"(more than hardware.control_overrun {self.control_overrun:g} s late)")
         refuse_non_finite("the wheel command", cmd.beta, cmd.steer_rate, cmd.drive_velocity)
-        speed = max(float(np.max(np.abs(cmd.drive_velocity))) / MOVING_DRIVE,
-                    float(np.max(np.abs(cmd.steer_rate))) / MOVING_STEER)
-        if speed > 0.0:
-            self._commanded_travel += speed * self.period
-            if self._commanded_since is None:
-                self._commanded_since = time.monotonic()
+        self.intake.commanded(cmd)
         if not self.dry_run:
             self._publish(cmd)
             self._commanded = True
@@ -369,7 +280,7 @@ class RosTarget(Target):
         self._publish(WheelCommand.rest(beta))
 
     def counters(self) -> dict:
-        return {"odometry": self.stamps.counters()}
+        return {"odometry": self.intake.stamps.counters()}
 
     def _on_stop_signal(self, signum, frame) -> None:
         # The control loop treats SIGINT, SIGTERM and SIGHUP alike: stop the wheels, then end the run (exit 1).
