@@ -43,6 +43,7 @@ from swmrctl.kinematics import WheelKinematics
 
 from .joint_map import JointMap
 from .joint_states import JointStateIntake, JointStatesLost, UnknownJoints
+from .loop_watch import LoopWatch
 from .odometry_out import OdometryOut
 from .ros_dds import QOS, refuse_non_finite
 from .ros_options import RosOptions
@@ -53,10 +54,6 @@ POLL = 0.01  # s, between looks at the topics while connecting
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 # A shipped robot file of each hardware.interface, for messages.
 EXAMPLES = {"neobotix": "hw/robots/mpo700.yaml", "ros2_control": "hw/robots/swerve3.yaml"}
-
-
-class ControlLoopStalled(RuntimeError):
-    """A control step came much later than its period: swmrctl itself was paused or starved."""
 
 
 class EmergencyStop(RuntimeError):
@@ -88,7 +85,6 @@ class RosTarget(Target):
         self.period = 1.0 / robot.control.rate_hz
         self.dry_run = dry_run
         self.emergency_stop_timeout = hw.emergency_stop_timeout
-        self.control_overrun = hw.control_overrun
         self.joints = JointMap.from_robot(robot)
         self.namespace = hw.namespace if namespace is None else namespace
         self.topics = {key: dds_topic(self.namespace, value)
@@ -96,9 +92,7 @@ class RosTarget(Target):
         self.where = f"ROS_DOMAIN_ID {domain_id}, namespace '{self.namespace}'"
         self.odometry = WheelOdometry(WheelKinematics(robot.positions, robot.caster_offset), start_pose)
         self.intake = JointStateIntake(hw, self.joints, self.topics["joint_states"], self.odometry, self.period)
-        self._last_measure: float | None = None  # monotonic time of the last control step's measure
-        self._commanded = False  # a command has been published
-        self._step_measured = False  # measured since the last command: the next command is a control step's
+        self.loop = LoopWatch(self.period, hw.control_overrun)
         self.emergency_topic: str | None = None  # the e-stop topic the subclass reads, if any (set in _open)
         self._emergency_at: float | None = None  # monotonic time of its last message
         self.signalled: str | None = None  # the first stop signal received, by name
@@ -222,23 +216,10 @@ class RosTarget(Target):
         self._take_extra()
 
     # ------------------------------------------------------------------ Target
-    def _check_loop(self) -> None:
-        """A control step much later than its period: the loop stalled (SIGSTOP, swapping, a starved CPU). On a
-        robot whose driver zeroed the drives meanwhile, the next command would jump from standstill."""
-        now = time.monotonic()
-        last, self._last_measure = self._last_measure, now
-        if last is not None and now - last - self.period > self.control_overrun:
-            raise ControlLoopStalled(
-                f"the control loop stalled: {now - last:.3f} s between two steps of {self.period:.4f} s "
-                f"(more than hardware.control_overrun {self.control_overrun:g} s late)")
-        if last is None:
+    def measure(self) -> Measurement:
+        if not self.dry_run and self.loop.measured():
             # The first step: the odometry was not used until now, so the time since connecting is no gap.
             self.intake.stamps.resume()
-
-    def measure(self) -> Measurement:
-        if not self.dry_run:
-            self._check_loop()
-            self._step_measured = True
         self._receive()
         self.intake.check()
         # A dry run sends nothing, so it may look at a robot whose e-stop is pressed (describe shows it).
@@ -253,21 +234,13 @@ class RosTarget(Target):
     def command(self, cmd: WheelCommand) -> None:
         if self.odometry.beta is None:
             raise RuntimeError("no joint state yet: nothing may be commanded")
-        if not self.dry_run and self._commanded and self._step_measured and self._last_measure is not None:
-            # A stall between this step's measurement and its command (SIGSTOP mid-step) would otherwise send
-            # a command made for a robot that has since stopped: the loop's check at the next step is too late.
-            # (Not at the first command: the first control step may do one-off work, and nothing moves yet.)
-            late = time.monotonic() - self._last_measure
-            if late > self.control_overrun:
-                raise ControlLoopStalled(
-                    f"the control loop stalled: {late:.3f} s between a step's measurement and its command "
-                    f"(more than hardware.control_overrun {self.control_overrun:g} s late)")
+        if not self.dry_run:
+            self.loop.check_command()
         refuse_non_finite("the wheel command", cmd.beta, cmd.steer_rate, cmd.drive_velocity)
         self.intake.commanded(cmd)
         if not self.dry_run:
             self._publish(cmd)
-            self._commanded = True
-        self._step_measured = False  # the step's command is out: the check is the step's, once
+        self.loop.commanded(sent=not self.dry_run)
 
     def bring_to_rest(self, beta: np.ndarray) -> None:
         if self.dry_run or self.odometry.beta is None:

@@ -1,0 +1,53 @@
+"""The watchdog on swmrctl's own control loop, for a ROS 2 target: a control step much later than its period
+means the loop stalled (SIGSTOP, swapping, a starved CPU). On a robot whose driver zeroed the drives meanwhile,
+the next command would jump from standstill: the target raises ControlLoopStalled instead, which brings the
+robot to rest and ends the run."""
+
+from __future__ import annotations
+
+import time
+
+
+class ControlLoopStalled(RuntimeError):
+    """A control step came much later than its period: swmrctl itself was paused or starved."""
+
+
+class LoopWatch:
+    """The times of the control steps' measurements and commands, against `period` + `control_overrun` [s]."""
+
+    def __init__(self, period: float, control_overrun: float):
+        self.period = period
+        self.control_overrun = control_overrun
+        self._last_measure: float | None = None  # monotonic time of the last control step's measure
+        self._commanded = False  # a command has been published
+        self._step_measured = False  # measured since the last command: the next command is a control step's
+
+    def measured(self) -> bool:
+        """A control step measures now: raise ControlLoopStalled if it comes too late after the last one.
+        True at the first step."""
+        now = time.monotonic()
+        last, self._last_measure = self._last_measure, now
+        if last is not None and now - last - self.period > self.control_overrun:
+            raise ControlLoopStalled(
+                f"the control loop stalled: {now - last:.3f} s between two steps of {self.period:.4f} s "
+                f"(more than hardware.control_overrun {self.control_overrun:g} s late)")
+        self._step_measured = True
+        return last is None
+
+    def check_command(self) -> None:
+        """Before a command goes out: raise ControlLoopStalled if it comes too late after its step's measurement."""
+        if self._commanded and self._step_measured and self._last_measure is not None:
+            # A stall between this step's measurement and its command (SIGSTOP mid-step) would otherwise send
+            # a command made for a robot that has since stopped: the loop's check at the next step is too late.
+            # (Not at the first command: the first control step may do one-off work, and nothing moves yet.)
+            late = time.monotonic() - self._last_measure
+            if late > self.control_overrun:
+                raise ControlLoopStalled(
+                    f"the control loop stalled: {late:.3f} s between a step's measurement and its command "
+                    f"(more than hardware.control_overrun {self.control_overrun:g} s late)")
+
+    def commanded(self, sent: bool) -> None:
+        """A step's command is done (`sent`: published): the check is the step's, once."""
+        if sent:
+            self._commanded = True
+        self._step_measured = False
