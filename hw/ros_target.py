@@ -26,8 +26,6 @@ topics (commands out, an e-stop in) and how a wheel command becomes its messages
 
 from __future__ import annotations
 
-import signal
-import threading
 import time
 
 import numpy as np
@@ -48,16 +46,11 @@ from .odometry_out import OdometryOut
 from .ros_dds import QOS, refuse_non_finite
 from .ros_options import RosOptions
 from .ros_types import JointState, dds_topic
+from .stop_requests import EmergencyStop, EmergencyStopSilence, StopSignals
 
 POLL = 0.01  # s, between looks at the topics while connecting
-# What stops a run like Ctrl-C: the terminal closing (SIGHUP) and a service manager (SIGTERM) too.
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 # A shipped robot file of each hardware.interface, for messages.
 EXAMPLES = {"neobotix": "hw/robots/mpo700.yaml", "ros2_control": "hw/robots/swerve3.yaml"}
-
-
-class EmergencyStop(RuntimeError):
-    """The robot's emergency stop is not free."""
 
 
 class RosTarget(Target):
@@ -84,7 +77,6 @@ class RosTarget(Target):
         self.n = robot.n
         self.period = 1.0 / robot.control.rate_hz
         self.dry_run = dry_run
-        self.emergency_stop_timeout = hw.emergency_stop_timeout
         self.joints = JointMap.from_robot(robot)
         self.namespace = hw.namespace if namespace is None else namespace
         self.topics = {key: dds_topic(self.namespace, value)
@@ -94,9 +86,8 @@ class RosTarget(Target):
         self.intake = JointStateIntake(hw, self.joints, self.topics["joint_states"], self.odometry, self.period)
         self.loop = LoopWatch(self.period, hw.control_overrun)
         self.emergency_topic: str | None = None  # the e-stop topic the subclass reads, if any (set in _open)
-        self._emergency_at: float | None = None  # monotonic time of its last message
-        self.signalled: str | None = None  # the first stop signal received, by name
-        self._previous_handlers: dict[int, object] = {}
+        self.emergency_silence = EmergencyStopSilence(hw.emergency_stop_timeout)
+        self.signals = StopSignals()
         self._writers: list[DataWriter] = []
 
         self._participant = DomainParticipant(domain_id)
@@ -105,8 +96,7 @@ class RosTarget(Target):
         self.odometry_out = None
         if not dry_run and hw.odometry.publish:
             self.odometry_out = OdometryOut(self._participant, hw.odometry, self.namespace)
-        if threading.current_thread() is threading.main_thread():
-            self._previous_handlers = {s: signal.signal(s, self._on_stop_signal) for s in STOP_SIGNALS}
+        self.signals.install()
         self.t0 = time.monotonic()
         try:
             self._connect(hw.startup_timeout)
@@ -148,17 +138,7 @@ class RosTarget(Target):
 
     def _emergency_stop_heard(self) -> None:
         """The subclass heard its e-stop topic (any state): the topic is not silent."""
-        self._emergency_at = time.monotonic()
-
-    def _silent_emergency_stop(self) -> str | None:
-        """A silent e-stop topic is an e-stop."""
-        if self.emergency_topic is None or self._emergency_at is None:
-            return None
-        age = time.monotonic() - self._emergency_at
-        if age > self.emergency_stop_timeout:
-            return (f"no emergency stop state on {self.emergency_topic} for {age:.2f} s (hardware."
-                    f"emergency_stop_timeout {self.emergency_stop_timeout:g} s): a silent emergency stop is a stop")
-        return None
+        self.emergency_silence.heard()
 
     def _publish(self, cmd: WheelCommand) -> None:
         """Send one control period's command (never called in a dry run)."""
@@ -223,7 +203,7 @@ class RosTarget(Target):
         self._receive()
         self.intake.check()
         # A dry run sends nothing, so it may look at a robot whose e-stop is pressed (describe shows it).
-        reason = None if self.dry_run else (self._stop_reason() or self._silent_emergency_stop())
+        reason = None if self.dry_run else (self._stop_reason() or self.emergency_silence.reason(self.emergency_topic))
         if reason is not None:
             raise EmergencyStop(reason)
         meas = self.odometry.measurement(time.monotonic() - self.t0)
@@ -255,13 +235,6 @@ class RosTarget(Target):
     def counters(self) -> dict:
         return {"odometry": self.intake.stamps.counters()}
 
-    def _on_stop_signal(self, signum, frame) -> None:
-        # The control loop treats SIGINT, SIGTERM and SIGHUP alike: stop the wheels, then end the run (exit 1).
-        if self.signalled is None:
-            self.signalled = signal.Signals(signum).name
-            raise KeyboardInterrupt(self.signalled)
-        # A second signal while the first one brings the robot to rest: let the rest command go out.
-
     def close(self) -> None:
         # Deleting the participant deletes its readers and writers.
         self._writers = []
@@ -271,7 +244,5 @@ class RosTarget(Target):
                 setattr(self, name, None)
         self._participant = None
         # Last: a second Ctrl-C while the participant is deleted is still ignored.
-        for signum, handler in self._previous_handlers.items():
-            signal.signal(signum, handler)
-        self._previous_handlers = {}
+        self.signals.restore()
 
