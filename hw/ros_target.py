@@ -1,5 +1,8 @@
-"""What every ROS 2 target shares (mpo700, ros2-control): the DDS participant and QoS, the joint states in and
-the wheel odometry on them, waiting for the robot, the watchdog, SIGTERM, the rest command and the odometry out.
+"""What every ROS 2 target shares (mpo700, ros2-control): RosTarget, the DDS participant, waiting for the robot,
+the commands and the rest command, composed of the joint states in and the wheel odometry on them with their
+watchdogs (joint_states.py), the control loop's watchdog (loop_watch.py), the stop requests (stop_requests.py:
+the e-stop topic's silence, SIGINT, SIGTERM, SIGHUP), the odometry out (odometry_out.py) and the QoS
+(ros_dds.py).
 
 Speaks plain DDS (the `cyclonedds` package; no ROS installation needed). A target subclass names its extra
 topics (commands out, an e-stop in) and how a wheel command becomes its messages; this class does the rest:
