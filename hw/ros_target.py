@@ -1,5 +1,8 @@
-"""What every ROS 2 target shares (mpo700, ros2-control): the DDS participant and QoS, the joint states in and
-the wheel odometry on them, waiting for the robot, the watchdog, SIGTERM, the rest command and the odometry out.
+"""What every ROS 2 target shares (mpo700, ros2-control): RosTarget, the DDS participant, waiting for the robot,
+the commands and the rest command, composed of the joint states in and the wheel odometry on them with their
+watchdogs (joint_states.py), the control loop's watchdog (loop_watch.py), the stop requests (stop_requests.py:
+the e-stop topic's silence, SIGINT, SIGTERM, SIGHUP), the odometry out (odometry_out.py) and the QoS
+(ros_dds.py).
 
 Speaks plain DDS (the `cyclonedds` package; no ROS installation needed). A target subclass names its extra
 topics (commands out, an e-stop in) and how a wheel command becomes its messages; this class does the rest:
@@ -26,126 +29,31 @@ topics (commands out, an e-stop in) and how a wheel command becomes its messages
 
 from __future__ import annotations
 
-import math
-import signal
-import threading
 import time
 
 import numpy as np
-from cyclonedds.core import Policy, Qos
 from cyclonedds.domain import DomainParticipant
 from cyclonedds.pub import DataWriter
 from cyclonedds.sub import DataReader
 from cyclonedds.topic import Topic
-from cyclonedds.util import duration
 
 from swmrctl.config import RobotConfig
-from swmrctl.estimation import OdometryUntrusted, StampCheck, WheelOdometry
+from swmrctl.estimation import OdometryUntrusted, WheelOdometry
 from swmrctl.interfaces import Measurement, Target, TargetUnavailable, WheelCommand
 from swmrctl.kinematics import WheelKinematics
 
 from .joint_map import JointMap
+from .joint_states import JointStateIntake, JointStatesLost, UnknownJoints
+from .loop_watch import LoopWatch
+from .odometry_out import OdometryOut
+from .ros_dds import QOS, refuse_non_finite
 from .ros_options import RosOptions
-from .ros_types import (
-    Header,
-    JointState,
-    Odometry,
-    Point,
-    Pose,
-    PoseWithCovariance,
-    Quaternion,
-    TFMessage,
-    Time,
-    Transform,
-    TransformStamped,
-    Twist,
-    TwistWithCovariance,
-    Vector3,
-    dds_topic,
-)
+from .ros_types import JointState, dds_topic
+from .stop_requests import EmergencyStop, EmergencyStopSilence, StopSignals
 
-# Reliable, volatile, keep-last 10 on every topic: what ROS 2's default QoS profile is, and what the drivers,
-# ros2_control's controllers and tf2's listeners accept.
-QOS = Qos(
-    Policy.Reliability.Reliable(duration(milliseconds=100)),
-    Policy.Durability.Volatile,
-    Policy.History.KeepLast(10),
-)
 POLL = 0.01  # s, between looks at the topics while connecting
-# What stops a run like Ctrl-C: the terminal closing (SIGHUP) and a service manager (SIGTERM) too.
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-# Wheel speeds, commanded or reported, that change the joint states measurably within frozen_joint_state_timeout.
-MOVING_DRIVE = 0.02  # m/s
-MOVING_STEER = 0.1  # rad/s
 # A shipped robot file of each hardware.interface, for messages.
 EXAMPLES = {"neobotix": "hw/robots/mpo700.yaml", "ros2_control": "hw/robots/swerve3.yaml"}
-
-
-class JointStatesLost(RuntimeError):
-    """The robot's joint states stopped arriving, went stale, froze, or carry values that are not finite."""
-
-
-class UnknownJoints(JointStatesLost):
-    """The joint states do not name the robot file's joints (the robot file does not describe this robot)."""
-
-
-class ControlLoopStalled(RuntimeError):
-    """A control step came much later than its period: swmrctl itself was paused or starved."""
-
-
-class EmergencyStop(RuntimeError):
-    """The robot's emergency stop is not free."""
-
-
-def covariance(diagonal) -> list[float]:
-    """A row-major 6x6 covariance with this diagonal."""
-    matrix = [0.0] * 36
-    for k, value in enumerate(diagonal):
-        matrix[7 * k] = float(value)
-    return matrix
-
-
-def refuse_non_finite(what: str, *values) -> None:
-    """Raise ValueError, before anything is sent, if any of the values is not finite."""
-    if not all(np.all(np.isfinite(np.asarray(v, float))) for v in values):
-        raise ValueError(f"{what} is not finite; it was not sent")
-
-
-class OdometryOut:
-    """nav_msgs/Odometry on `hardware.odometry.topic`, and the odom -> base transform on its `tf_topic`."""
-
-    def __init__(self, participant: DomainParticipant, config, namespace: str):
-        self.config = config
-        self.topic = dds_topic(namespace, config.topic)
-        self.tf_topic = dds_topic(namespace, config.tf_topic) if config.broadcast_tf else None
-        self._pose_covariance = covariance(config.pose_covariance_diagonal)
-        self._twist_covariance = covariance(config.twist_covariance_diagonal)
-        self._odometry = DataWriter(participant, Topic(participant, self.topic, Odometry, qos=QOS), qos=QOS)
-        self._tf = None if self.tf_topic is None else DataWriter(
-            participant, Topic(participant, self.tf_topic, TFMessage, qos=QOS), qos=QOS)
-
-    def messages(self, stamp: Time, pose, twist) -> tuple[Odometry, TFMessage]:
-        """The odometry (pose in the odom frame, body twist in the base frame) and the transform of one step."""
-        x, y, theta = (float(v) for v in pose)
-        vx, vy, omega = (float(v) for v in twist)
-        # A rotation by theta about z.
-        rotation = Quaternion(0.0, 0.0, math.sin(0.5 * theta), math.cos(0.5 * theta))
-        c = self.config
-        odometry = Odometry(
-            Header(stamp, c.odom_frame), c.base_frame,
-            PoseWithCovariance(Pose(Point(x, y, 0.0), rotation), list(self._pose_covariance)),
-            TwistWithCovariance(Twist(Vector3(vx, vy, 0.0), Vector3(0.0, 0.0, omega)), list(self._twist_covariance)),
-        )
-        transform = TransformStamped(Header(stamp, c.odom_frame), c.base_frame,
-                                     Transform(Vector3(x, y, 0.0), rotation))
-        return odometry, TFMessage([transform])
-
-    def publish(self, stamp: Time, pose, twist) -> None:
-        refuse_non_finite("the odometry", pose, twist)
-        odometry, tf = self.messages(stamp, pose, twist)
-        self._odometry.write(odometry)
-        if self._tf is not None:
-            self._tf.write(tf)
 
 
 class RosTarget(Target):
@@ -172,39 +80,17 @@ class RosTarget(Target):
         self.n = robot.n
         self.period = 1.0 / robot.control.rate_hz
         self.dry_run = dry_run
-        self.joint_state_timeout = hw.joint_state_timeout
-        self.emergency_stop_timeout = hw.emergency_stop_timeout
-        self.clock_tolerance = hw.clock_tolerance
-        self.frozen_timeout = hw.frozen_joint_state_timeout
-        self.control_overrun = hw.control_overrun
         self.joints = JointMap.from_robot(robot)
         self.namespace = hw.namespace if namespace is None else namespace
         self.topics = {key: dds_topic(self.namespace, value)
                        for key, value in hw.topics.model_dump().items() if value is not None}
         self.where = f"ROS_DOMAIN_ID {domain_id}, namespace '{self.namespace}'"
         self.odometry = WheelOdometry(WheelKinematics(robot.positions, robot.caster_offset), start_pose)
-        # Joint states are integrated only with stamps the clock bears out, at most a timeout apart.
-        self.stamps = StampCheck(hw.clock_tolerance, hw.joint_state_timeout, hw.rejected_stamp_limit,
-                                 hw.stamp_window)
-        self.slip = float("nan")
-        self.rolling_angle = np.zeros(self.n)  # last measured wheel angles [rad]
-        self._index: tuple[tuple[str, ...], np.ndarray] | None = None  # joint name order -> our joints' indices
-        self._joint_state_at: float | None = None  # monotonic time of the last joint state (after a first accepted)
-        self._joint_state_stamp = Time()  # its stamp, for the odometry out
-        self._joint_values: tuple | None = None  # the last joint state's positions and velocities
-        self._changed_at = 0.0  # monotonic time they last changed
-        self._reported_motion = False  # whether the last joint state has a wheel moving
-        # Since the joint values last changed: how far the commands would have moved a joint, in s at the speeds
-        # MOVING_DRIVE, MOVING_STEER, and the monotonic time of the first command that moves one at all.
-        self._commanded_travel = 0.0
-        self._commanded_since: float | None = None
-        self._last_measure: float | None = None  # monotonic time of the last control step's measure
-        self._commanded = False  # a command has been published
-        self._step_measured = False  # measured since the last command: the next command is a control step's
+        self.intake = JointStateIntake(hw, self.joints, self.topics["joint_states"], self.odometry, self.period)
+        self.loop = LoopWatch(self.period, hw.control_overrun)
         self.emergency_topic: str | None = None  # the e-stop topic the subclass reads, if any (set in _open)
-        self._emergency_at: float | None = None  # monotonic time of its last message
-        self.signalled: str | None = None  # the first stop signal received, by name
-        self._previous_handlers: dict[int, object] = {}
+        self.emergency_silence = EmergencyStopSilence(hw.emergency_stop_timeout)
+        self.signals = StopSignals()
         self._writers: list[DataWriter] = []
 
         self._participant = DomainParticipant(domain_id)
@@ -213,8 +99,7 @@ class RosTarget(Target):
         self.odometry_out = None
         if not dry_run and hw.odometry.publish:
             self.odometry_out = OdometryOut(self._participant, hw.odometry, self.namespace)
-        if threading.current_thread() is threading.main_thread():
-            self._previous_handlers = {s: signal.signal(s, self._on_stop_signal) for s in STOP_SIGNALS}
+        self.signals.install()
         self.t0 = time.monotonic()
         try:
             self._connect(hw.startup_timeout)
@@ -256,17 +141,7 @@ class RosTarget(Target):
 
     def _emergency_stop_heard(self) -> None:
         """The subclass heard its e-stop topic (any state): the topic is not silent."""
-        self._emergency_at = time.monotonic()
-
-    def _silent_emergency_stop(self) -> str | None:
-        """A silent e-stop topic is an e-stop."""
-        if self.emergency_topic is None or self._emergency_at is None:
-            return None
-        age = time.monotonic() - self._emergency_at
-        if age > self.emergency_stop_timeout:
-            return (f"no emergency stop state on {self.emergency_topic} for {age:.2f} s (hardware."
-                    f"emergency_stop_timeout {self.emergency_stop_timeout:g} s): a silent emergency stop is a stop")
-        return None
+        self.emergency_silence.heard()
 
     def _publish(self, cmd: WheelCommand) -> None:
         """Send one control period's command (never called in a dry run)."""
@@ -277,6 +152,16 @@ class RosTarget(Target):
         return cmd.beta + cmd.steer_rate * self.period
 
     # ------------------------------------------------------------------ receiving
+    @property
+    def slip(self) -> float:
+        """The wheel odometry's last slip [m/s] (NaN before a first accepted joint state)."""
+        return self.intake.slip
+
+    @property
+    def rolling_angle(self) -> np.ndarray:
+        """The last measured wheel angles [rad], never NaN."""
+        return self.intake.rolling_angle
+
     def _connect(self, timeout: float) -> None:
         """Wait until the joint states (and what the subclass waits for) arrive and the commands have readers."""
         deadline = time.monotonic() + timeout
@@ -288,7 +173,7 @@ class RosTarget(Target):
                 raise TargetUnavailable(f"{exc}. Nothing was commanded.",
                                         bad_input=isinstance(exc, UnknownJoints)) from None
             missing = []
-            if self._joint_state_at is None:
+            if self.intake.received_at is None:
                 missing.append(f"no joint states on {self.topics['joint_states']}")
             missing += self._waiting_for()
             for writer in self._writers:
@@ -307,131 +192,38 @@ class RosTarget(Target):
                     "Nothing was commanded.")
             time.sleep(POLL)
 
-    def _joint_indices(self, names: list[str]) -> np.ndarray:
-        key = tuple(names)
-        if self._index is None or self._index[0] != key:
-            absent = self.joints.absent(names)
-            if absent:
-                raise UnknownJoints(
-                    f"the joint states on {self.topics['joint_states']} lack the joints {', '.join(absent)} "
-                    f"named in the robot file's hardware.wheels (they have: {', '.join(names)})")
-            self._index = (key, self.joints.indices(names))
-        return self._index[1]
-
-    def _take_joint_state(self, msg: JointState) -> None:
-        k = self._joint_indices(msg.name)
-        if max(k) >= min(len(msg.position), len(msg.velocity)):
-            raise JointStatesLost(f"a joint state on {self.topics['joint_states']} lacks positions or velocities")
-        position, velocity = np.asarray(msg.position, float)[k], np.asarray(msg.velocity, float)[k]
-        # Steering positions and all velocities feed the odometry (a drive joint's position is not needed).
-        unknown = [name for name, ok in zip(self.joints.names, np.isfinite(velocity)) if not ok]
-        unknown += [name for name, ok in zip(self.joints.steer_joints, np.isfinite(position[1::2])) if not ok]
-        if unknown:
-            raise JointStatesLost(f"a joint state on {self.topics['joint_states']} has no finite position or "
-                                  f"velocity for {', '.join(unknown)}")
-        received, clock = time.monotonic(), time.time()
-        if self._joint_state_at is not None:
-            self._joint_state_at = received  # the joint states arrive (whether their stamps are accepted or not)
-        # Integrate with the driver's stamps (they date the encoder readings), if the clock bears them out.
-        stamp = msg.header.stamp.seconds()
-        if not self.stamps.accept(stamp, clock):
-            return
-        wheels = self.joints.to_wheels(position, velocity)
-        # The drive joints' positions are not used but sent back (the driver ignores them): never a NaN.
-        self.rolling_angle = np.nan_to_num(wheels.rolling_angle)
-        self.odometry.update(stamp, wheels.beta, wheels.steer_rate, wheels.drive_velocity)
-        self.slip = self.odometry.slip
-        self._joint_state_at = received
-        self._joint_state_stamp = msg.header.stamp
-        values = (position.tobytes(), velocity.tobytes())
-        if values != self._joint_values:
-            self._joint_values, self._changed_at = values, received
-            self._commanded_travel, self._commanded_since = 0.0, None
-        self._reported_motion = bool(np.any(np.abs(wheels.drive_velocity) >= MOVING_DRIVE)
-                                     or np.any(np.abs(wheels.steer_rate) >= MOVING_STEER))
-
     def _receive(self) -> None:
         for msg in self._joint_states.take(N=100):
             if isinstance(msg, JointState):
-                self._take_joint_state(msg)
+                self.intake.take(msg)
         self._take_extra()
 
     # ------------------------------------------------------------------ Target
-    def _check_loop(self) -> None:
-        """A control step much later than its period: the loop stalled (SIGSTOP, swapping, a starved CPU). On a
-        robot whose driver zeroed the drives meanwhile, the next command would jump from standstill."""
-        now = time.monotonic()
-        last, self._last_measure = self._last_measure, now
-        if last is not None and now - last - self.period > self.control_overrun:
-            raise ControlLoopStalled(
-                f"the control loop stalled: {now - last:.3f} s between two steps of {self.period:.4f} s "
-                f"(more than hardware.control_overrun {self.control_overrun:g} s late)")
-        if last is None:
-            # The first step: the odometry was not used until now, so the time since connecting is no gap.
-            self.stamps.resume()
-
-    def _check_joint_states(self) -> None:
-        now = time.monotonic()
-        topic = self.topics['joint_states']
-        age = now - self._joint_state_at
-        if age > self.joint_state_timeout:
-            raise JointStatesLost(
-                f"no joint state on {topic} for {age:.2f} s "
-                f"(hardware.joint_state_timeout {self.joint_state_timeout:g} s)")
-        sent = time.time() - self.stamps.stamp
-        if sent > self.joint_state_timeout + self.clock_tolerance:
-            raise JointStatesLost(
-                f"the newest joint state on {topic} was stamped {sent:.2f} s ago (hardware.joint_state_timeout "
-                f"{self.joint_state_timeout:g} s + clock_tolerance {self.clock_tolerance:g} s)")
-        # Frozen: unchanged for the timeout while they report a wheel moving, or while the commands would have
-        # moved one as far as the threshold speeds do in the timeout.
-        frozen = now - self._changed_at
-        told = self._commanded_since is not None and self._commanded_travel >= self.frozen_timeout
-        if frozen > self.frozen_timeout and (self._reported_motion or told):
-            frozen = frozen if self._reported_motion else min(frozen, now - self._commanded_since)
-            if frozen > self.frozen_timeout:
-                raise JointStatesLost(
-                    f"the joint states on {topic} have not changed for {frozen:.2f} s while the wheels move or are "
-                    f"told to (hardware.frozen_joint_state_timeout {self.frozen_timeout:g} s): a stale publisher?")
-
     def measure(self) -> Measurement:
-        if not self.dry_run:
-            self._check_loop()
-            self._step_measured = True
+        if not self.dry_run and self.loop.measured():
+            # The first step: the odometry was not used until now, so the time since connecting is no gap.
+            self.intake.stamps.resume()
         self._receive()
-        self._check_joint_states()
+        self.intake.check()
         # A dry run sends nothing, so it may look at a robot whose e-stop is pressed (describe shows it).
-        reason = None if self.dry_run else (self._stop_reason() or self._silent_emergency_stop())
+        reason = None if self.dry_run else (self._stop_reason() or self.emergency_silence.reason(self.emergency_topic))
         if reason is not None:
             raise EmergencyStop(reason)
         meas = self.odometry.measurement(time.monotonic() - self.t0)
         if self.odometry_out is not None:
-            self.odometry_out.publish(self._joint_state_stamp, meas.pose, meas.twist)
+            self.odometry_out.publish(self.intake.stamp, meas.pose, meas.twist)
         return meas
 
     def command(self, cmd: WheelCommand) -> None:
         if self.odometry.beta is None:
             raise RuntimeError("no joint state yet: nothing may be commanded")
-        if not self.dry_run and self._commanded and self._step_measured and self._last_measure is not None:
-            # A stall between this step's measurement and its command (SIGSTOP mid-step) would otherwise send
-            # a command made for a robot that has since stopped: the loop's check at the next step is too late.
-            # (Not at the first command: the first control step may do one-off work, and nothing moves yet.)
-            late = time.monotonic() - self._last_measure
-            if late > self.control_overrun:
-                raise ControlLoopStalled(
-                    f"the control loop stalled: {late:.3f} s between a step's measurement and its command "
-                    f"(more than hardware.control_overrun {self.control_overrun:g} s late)")
+        if not self.dry_run:
+            self.loop.check_command()
         refuse_non_finite("the wheel command", cmd.beta, cmd.steer_rate, cmd.drive_velocity)
-        speed = max(float(np.max(np.abs(cmd.drive_velocity))) / MOVING_DRIVE,
-                    float(np.max(np.abs(cmd.steer_rate))) / MOVING_STEER)
-        if speed > 0.0:
-            self._commanded_travel += speed * self.period
-            if self._commanded_since is None:
-                self._commanded_since = time.monotonic()
+        self.intake.commanded(cmd)
         if not self.dry_run:
             self._publish(cmd)
-            self._commanded = True
-        self._step_measured = False  # the step's command is out: the check is the step's, once
+        self.loop.commanded(sent=not self.dry_run)
 
     def bring_to_rest(self, beta: np.ndarray) -> None:
         if self.dry_run or self.odometry.beta is None:
@@ -444,14 +236,7 @@ class RosTarget(Target):
         self._publish(WheelCommand.rest(beta))
 
     def counters(self) -> dict:
-        return {"odometry": self.stamps.counters()}
-
-    def _on_stop_signal(self, signum, frame) -> None:
-        # The control loop treats SIGINT, SIGTERM and SIGHUP alike: stop the wheels, then end the run (exit 1).
-        if self.signalled is None:
-            self.signalled = signal.Signals(signum).name
-            raise KeyboardInterrupt(self.signalled)
-        # A second signal while the first one brings the robot to rest: let the rest command go out.
+        return {"odometry": self.intake.stamps.counters()}
 
     def close(self) -> None:
         # Deleting the participant deletes its readers and writers.
@@ -462,7 +247,5 @@ class RosTarget(Target):
                 setattr(self, name, None)
         self._participant = None
         # Last: a second Ctrl-C while the participant is deleted is still ignored.
-        for signum, handler in self._previous_handlers.items():
-            signal.signal(signum, handler)
-        self._previous_handlers = {}
+        self.signals.restore()
 
