@@ -18,18 +18,18 @@
 #define NU 3
 
 typedef struct {
-    int N, ng;
-    const int *row_node;  /* ng: the node of each inequality row */
+    int N, ng, nb;  /* nb: the number of inputs of du with a finite box */
+    const int *row_node, *box;  /* ng: the node of each inequality row; nb: those inputs */
     const double *A, *B, *h;  /* N x NX x NX, N x NX x NU, (N+1) x NX */
     const double *Qxx, *Qux, *Quu, *qx, *qu;  /* (N+1) x NX x NX, N x NU x NX, N x NU x NU, (N+1) x NX, N x NU */
     const double *Gx, *Gu, *g;  /* ng x NX, ng x NU, ng */
     const double *lbg, *ubg, *lbu, *ubu, *u_bar;  /* ng, ng, nu, nu, nu */
-    double *M;  /* nw x nu: rows of every dx_j (G_j), then the identity of du (set by the caller once) */
+    double *M;  /* nw x nu: rows of every dx_j (G_j; after swmrctl_factor, in v), then du's (X, written there) */
     double *m;  /* nw: c_j, then zeros */
     double *H, *f;  /* nu x nu, nu */
-    double *C;  /* ng x nu */
-    double *lower, *upper;  /* nu + ng: the box of du, then the rows' bounds on C du */
+    double *lower, *upper;  /* nu + ng: the box of du, then the rows' bounds on C du (C = J_g M's rows in du) */
     double *Z;  /* work, NX x nu */
+    double *LT, *A_v, *f_v;  /* swmrctl_factor's: nu x nu (L'), (nb + ng) x nu, nu */
 } condense_data;
 
 int swmrctl_condense(condense_data *d) {
@@ -125,21 +125,12 @@ int swmrctl_condense(condense_data *d) {
         }
         H[nu * r + r] *= 2.0;
     }
-    /* rows: C_r = Gx_r G_n + Gu_r E_n, g_hat = g_r + Gx_r c_n */
-    memset(d->C, 0, sizeof(double) * ng * nu);
+    /* the rows' bounds: C_r du + g_hat_r, g_hat_r = g_r + Gx_r c_n (C_r = Gx_r G_n + Gu_r E_n: swmrctl_factor's) */
     for (int r = 0; r < ng; ++r) {
-        const int n = d->row_node[r], cols = NU * n;
-        const double *Gx = d->Gx + NX * r, *G = M + NX * nu * n, *c = m + NX * n;
-        double *row = d->C + nu * r;
+        const int n = d->row_node[r];
+        const double *Gx = d->Gx + NX * r, *c = m + NX * n;
         double s = d->g[r];
-        for (int b = 0; b < NX; ++b) {
-            const double v = Gx[b];
-            const double *Grow = G + nu * b;
-            for (int k = 0; k < cols; ++k) row[k] += v * Grow[k];
-            s += v * c[b];
-        }
-        if (n < N)
-            for (int k = 0; k < NU; ++k) row[cols + k] = d->Gu[NU * r + k];
+        for (int b = 0; b < NX; ++b) s += Gx[b] * c[b];
         d->lower[nu + r] = d->lbg[r] - s;
         d->upper[nu + r] = d->ubg[r] - s;
     }
@@ -152,17 +143,12 @@ int swmrctl_condense(condense_data *d) {
 
 /* The QP in v = L du, with H = L'L (L lower triangular, factored from the last variable on): its
  * Hessian is the identity, which DAQP takes as it is, with no factorisation or row transform of its own.
- * Each row c du with support [0, k) becomes (c L^-1) v, of the same support: the rows of node n cost
- * (NU n)^2 / 2 flops instead of nu^2 / 2.
- *   LT: work, nu x nu (L transposed); box: the nb indices of du with a finite box;
- *   A_v: (nb + ng) x nu, rows of L^-1 at `box`, then C L^-1; f_v = L^-T f.
+ * With X = L^-1 (lower triangular: row i has support [0, i]) and Y_j = G_j X (the state rows in v,
+ * Y_{j+1} = A_j Y_j + B_j X_{[NU j, NU j + NU)}, support [0, NU j) like G_j), each inequality row
+ * Gx_r G_n + Gu_r E_n becomes Gx_r Y_n + Gu_r X_{[NU n, NU n + NU)}: NX + NU axpys of its support, instead of a
+ * triangular solve of it. Writes LT (L transposed), A_v (the rows of X at `box`, then the inequality rows in v),
+ * f_v = X'f, and M in v: delta w = M v + m (the state rows Y_j over G_j, the input rows X).
  * Returns 0, or 1 where H is not positive definite. */
-typedef struct {
-    int nu, ng, nb;
-    const int *box;
-    const double *H, *f, *C;
-    double *LT, *A_v, *f_v;
-} factor_data;
 
 /* sum_{i in [lo, hi)} x_i y_i with four partial sums: the chain of dependent additions, not the
  * multiplications, bounds a dot product's speed */
@@ -179,19 +165,16 @@ static inline double dot(const double *x, const double *y, int lo, int hi) {
     return (s0 + s1) + (s2 + s3);
 }
 
-/* y = c L^-1 for a row c with support [0, k): y_j = (c_j - sum_{j < i < k} y_i L_ij) / L_jj */
-static void row_solve(int nu, const double *LT, const double *c, int k, double *y) {
-    for (int j = k; j < nu; ++j) y[j] = 0.0;
-    for (int j = k - 1; j >= 0; --j) {
-        const double *col = LT + nu * j;  /* L_ij for every i */
-        y[j] = (c[j] - dot(y, col, j + 1, k)) / col[j];
-    }
+/* y[0, n) += a x[0, n) */
+static inline void axpy(double *restrict y, double a, const double *restrict x, int n) {
+    for (int k = 0; k < n; ++k) y[k] += a * x[k];
 }
 
-int swmrctl_factor(factor_data *d) {
-    const int nu = d->nu;
+int swmrctl_factor(condense_data *d) {
+    const int N = d->N, nu = NU * N, ng = d->ng, nb = d->nb;
     const double *H = d->H;
-    double *LT = d->LT;
+    double *LT = d->LT, *M = d->M;
+    double *X = M + NX * (N + 1) * nu;  /* the input rows of M: du = X v */
     /* H = L'L from the last variable on: L_jj^2 = H_jj - sum_{k>j} L_kj^2, and for i < j,
        L_ji = (H_ji - sum_{k>j} L_kj L_ki) / L_jj; LT holds L' (LT_ij = L_ji), row j of L' is column j of L */
     for (int j = nu - 1; j >= 0; --j) {
@@ -205,32 +188,41 @@ int swmrctl_factor(factor_data *d) {
             Li[j] = (H[nu * j + i] - dot(Lj, Li, j + 1, nu)) / Ljj;
         }
     }
-    for (int b = 0; b < d->nb; ++b) {
-        double *y = d->A_v + nu * b;
-        const int k = d->box[b];
-        for (int j = 0; j < nu; ++j) y[j] = 0.0;
-        /* e_k L^-1: y_k = 1 / L_kk, then back-substitution */
-        y[k] = 1.0 / LT[nu * k + k];
-        for (int j = k - 1; j >= 0; --j) {
-            const double *col = LT + nu * j;
-            y[j] = -dot(y, col, j + 1, k + 1) / col[j];
+    /* X = L^-1 row by row, from L X = I: X_i = (e_i - sum_{j<i} L_ij X_j) / L_ii, L_ij = LT_ji */
+    for (int i = 0; i < nu; ++i) {
+        double *Xi = X + nu * i;
+        memset(Xi, 0, sizeof(double) * nu);
+        for (int j = 0; j < i; ++j) axpy(Xi, -LT[nu * j + i], X + nu * j, j + 1);
+        Xi[i] += 1.0;
+        const double inv = 1.0 / LT[nu * i + i];
+        for (int k = 0; k <= i; ++k) Xi[k] *= inv;
+    }
+    /* Y_{j+1} = A_j Y_j + B_j X_{[NU j, NU j + NU)}, over G_{j+1} (Y_0 = G_0 = 0); G_{j+1}'s columns from
+       NU (j + 1) on are zero, and stay so */
+    for (int j = 0; j < N; ++j) {
+        const double *A = d->A + NX * NX * j, *B = d->B + NX * NU * j, *Y = M + NX * nu * j;
+        double *Yn = M + NX * nu * (j + 1);
+        const int cols = NU * j;
+        for (int a = 0; a < NX; ++a) {
+            double *row = Yn + nu * a;
+            memset(row, 0, sizeof(double) * (cols + NU));
+            for (int b = 0; b < NX; ++b) axpy(row, A[NX * a + b], Y + nu * b, cols);
+            for (int k = 0; k < NU; ++k) axpy(row, B[NU * a + k], X + nu * (cols + k), cols + k + 1);
         }
     }
-    for (int r = 0; r < d->ng; ++r) {
-        const double *c = d->C + nu * r;
-        int k = nu;
-        while (k > 0 && c[k - 1] == 0.0) --k;  /* the row's support */
-        row_solve(nu, LT, c, k, d->A_v + nu * (d->nb + r));
+    double *A_v = d->A_v;
+    for (int b = 0; b < nb; ++b) memcpy(A_v + nu * b, X + nu * d->box[b], sizeof(double) * nu);
+    for (int r = 0; r < ng; ++r) {
+        const int n = d->row_node[r], cols = NU * n;
+        const double *Gx = d->Gx + NX * r, *Y = M + NX * nu * n;
+        double *row = A_v + nu * (nb + r);
+        memset(row, 0, sizeof(double) * nu);
+        for (int b = 0; b < NX; ++b) axpy(row, Gx[b], Y + nu * b, cols);
+        if (n < N)
+            for (int k = 0; k < NU; ++k) axpy(row, d->Gu[NU * r + k], X + nu * (cols + k), cols + k + 1);
     }
-    row_solve(nu, LT, d->f, nu, d->f_v);
+    double *f_v = d->f_v;
+    memset(f_v, 0, sizeof(double) * nu);
+    for (int i = 0; i < nu; ++i) axpy(f_v, d->f[i], X + nu * i, i + 1);
     return 0;
-}
-
-/* du = L^-1 v: L du = v, forward (L_ab = LT_ba) */
-void swmrctl_recover(int nu, const double *LT, const double *v, double *du) {
-    for (int a = 0; a < nu; ++a) {
-        double s = v[a];
-        for (int b = 0; b < a; ++b) s -= LT[nu * b + a] * du[b];
-        du[a] = s / LT[nu * a + a];
-    }
 }

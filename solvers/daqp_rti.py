@@ -11,7 +11,8 @@ increments and the slacks only:
 The condensing is numeric: one compiled CasADi function of (w_bar, p), O(N) in size, gives every
 stage's blocks (A_j, B_j, h, the Gauss-Newton cost blocks Rx'Rx, Ru'Rx, Ru'Ru, Rx'r, Ru'r of every
 node, and each inequality row's gradient in its node's state and input); a small C routine
-(condense.c) forms H, f, C, the bounds, M and m from them in O(N^2) flops. (Expanding the condensed
+(condense.c) forms H, f, the bounds and m from them in O(N^2) flops, factors H = L'L and writes the
+QP in v = L du (identity Hessian, rows C L^-1, delta_w = M v + m). (Expanding the condensed
 QP symbolically instead gives an expression, and a gcc time, growing as N^2: 226 s at N = 40.)
 DAQP (a dual active-set solver) solves the small dense QP, warm-started with the previous active
 set. The slacks are DAQP's own soft constraints, so the QP has only the 3N input increments as
@@ -98,16 +99,11 @@ def stage_blocks_function(ocp: OCP) -> tuple[ca.Function, np.ndarray]:
     return fn, row_node.astype(np.int32)
 
 
-class _FactorData(ctypes.Structure):
-    _fields_ = [("nu", ctypes.c_int), ("ng", ctypes.c_int), ("nb", ctypes.c_int)] + [
-        (name, ctypes.c_void_p) for name in ("box", "H", "f", "C", "LT", "A_v", "f_v")
-    ]
-
-
 class _CondenseData(ctypes.Structure):
-    _fields_ = [("N", ctypes.c_int), ("ng", ctypes.c_int), ("row_node", ctypes.c_void_p)] + [
-        (name, ctypes.c_void_p) for name in (*BLOCKS, "lbg", "ubg", "lbu", "ubu", "u_bar", "M", "m", "H", "f", "C",
-                                             "lower", "upper", "Z")
+    _fields_ = [("N", ctypes.c_int), ("ng", ctypes.c_int), ("nb", ctypes.c_int), ("row_node", ctypes.c_void_p),
+                ("box", ctypes.c_void_p)] + [
+        (name, ctypes.c_void_p) for name in (*BLOCKS, "lbg", "ubg", "lbu", "ubu", "u_bar", "M", "m", "H", "f",
+                                             "lower", "upper", "Z", "LT", "A_v", "f_v")
     ]
 
 
@@ -115,16 +111,14 @@ FLAGS = ("-O3",)
 
 
 def _condense_library():
-    """condense.c's functions (condense, factor, recover), compiled once; None without a C compiler."""
+    """condense.c's functions (condense, factor), compiled once; None without a C compiler."""
     source = (Path(__file__).with_name("condense.c")).read_bytes()
     library = shared_library("condense", source, FLAGS)
     if library is None:
         return None
     lib = ctypes.CDLL(str(library))
-    lib.swmrctl_condense.argtypes, lib.swmrctl_condense.restype = [ctypes.POINTER(_CondenseData)], ctypes.c_int
-    lib.swmrctl_factor.argtypes, lib.swmrctl_factor.restype = [ctypes.POINTER(_FactorData)], ctypes.c_int
-    lib.swmrctl_recover.argtypes = [ctypes.c_int] + [ctypes.c_void_p] * 3
-    lib.swmrctl_recover.restype = None
+    for fn in (lib.swmrctl_condense, lib.swmrctl_factor):
+        fn.argtypes, fn.restype = [ctypes.POINTER(_CondenseData)], ctypes.c_int
     return lib
 
 
@@ -155,28 +149,34 @@ def condense_numpy(N: int, row_node: np.ndarray, b: dict, lbg, ubg, lbu, ubu, u_
         Z, z = Qxx[j] @ G[j] + A[j].T @ Z, Qxx[j] @ c[j] + qx[j] + A[j].T @ z
     lower_triangle = np.tril(H)
     H[:] = 2.0 * (lower_triangle + np.tril(H, -1).T)
-    C = out["C"]
-    C[:] = np.einsum("ra,rak->rk", Gx, G[row_node])
-    for r, n in enumerate(row_node):
-        if n < N:
-            C[r, NU * n:NU * (n + 1)] = Gu[r]
     g_hat = b["g"] + np.einsum("ra,ra->r", Gx, c[row_node])
     out["lower"][:nu], out["upper"][:nu] = lbu - u_bar, ubu - u_bar
     out["lower"][nu:], out["upper"][nu:] = lbg - g_hat, ubg - g_hat
 
 
-def factor_numpy(H, f, C, box, A_v, f_v) -> np.ndarray | None:
-    """condense.c's factor in numpy: H = L'L (L lower triangular); A_v, f_v in place; returns L^-1."""
+def factor_numpy(N: int, row_node: np.ndarray, b: dict, box: np.ndarray, out: dict) -> bool:
+    """condense.c's factor in numpy, after condense_numpy: H = L'L (L lower triangular), X = L^-1; out's M in v
+    (the state rows G_j X, the input rows X), A_v (X's rows at `box`, then C X) and f_v = X'f in place; False where
+    H is not positive definite."""
+    nu = NU * N
     try:
-        flipped = np.linalg.cholesky(H[::-1, ::-1])
+        flipped = np.linalg.cholesky(out["H"][::-1, ::-1])
     except np.linalg.LinAlgError:
-        return None
-    L_inv = np.linalg.inv(flipped[::-1, ::-1].T)
-    nb = box.size
-    A_v[:nb] = L_inv[box]
-    A_v[nb:] = C @ L_inv
-    f_v[:] = L_inv.T @ f
-    return L_inv
+        return False
+    X = np.linalg.inv(flipped[::-1, ::-1].T)
+    M, A_v = out["M"], out["A_v"]
+    G = M[:NX * (N + 1)].reshape(N + 1, NX, nu)
+    Gx, Gu = b["Gx"].reshape(-1, NX), b["Gu"].reshape(-1, NU)
+    C = np.einsum("ra,rak->rk", Gx, G[row_node])  # the rows in du
+    for r, n in enumerate(row_node):
+        if n < N:
+            C[r, NU * n:NU * (n + 1)] = Gu[r]
+    G[:] = G @ X
+    M[NX * (N + 1):] = X
+    A_v[:box.size] = X[box]
+    A_v[box.size:] = C @ X
+    out["f_v"][:] = X.T @ out["f"]
+    return True
 
 
 SOFT = 8  # DAQP's sense flag: a constraint it may violate at a price
@@ -196,71 +196,55 @@ class DaqpRti(Backend):
         nu, ng, nw = NU * N, ocp.ng, ocp.nw
         self.nu, self.ng = nu, ng
         self.u_index = ocp.input_index.ravel()  # u_0, u_1, ...: the order of du
-        # condense.c's M and m hold delta_w in node order (chi_0 .. chi_N, then u_0 .. u_{N-1}); this takes
-        # them to the OCP's layout of w.
+        # condense.c's M and m hold delta_w = M v + m in node order (chi_0 .. chi_N, then u_0 .. u_{N-1});
+        # this takes them to the OCP's layout of w.
         node_order = np.concatenate([ocp.state_index.ravel(), self.u_index])
         self._w_of = np.argsort(node_order)
-        u_off = NX * (N + 1)
         self._bounds = (ocp.lbg.copy(), ocp.ubg.copy(), ocp.lbw[self.u_index].copy(), ocp.ubw[self.u_index].copy())
         self._u_bar = np.zeros(nu)
         # The condensed QP's arrays, in DAQP's layout: DAQP keeps pointers to them, and every step
         # rewrites them in place before `update` tells it what changed.
         self._H, self._f = np.zeros((nu, nu)), np.zeros(nu)
-        self._C, self._M, self._m = np.zeros((ng, nu)), np.zeros((nw, nu)), np.zeros(nw)
-        self._M[u_off:] = np.eye(nu)  # delta u itself
+        self._M, self._m = np.zeros((nw, nu)), np.zeros(nw)
         self._lower, self._upper = np.zeros(nu + ng), np.zeros(nu + ng)
-        self._lower_rows, self._upper_rows = self._lower[nu:], self._upper[nu:]
-        self._out = {"M": self._M, "m": self._m, "H": self._H, "f": self._f, "C": self._C,
-                     "lower": self._lower, "upper": self._upper}
         # DAQP solves the QP in v = L du (H = L'L): identity Hessian, rows A_v v = the finite input
         # boxes (hard), then every softened row C du in [lo, hi]; see condense.c's factor.
         self.box = np.flatnonzero(np.isfinite(self._bounds[2]) | np.isfinite(self._bounds[3])).astype(np.int32)
         nb = self.box.size
         self._H_v, self._f_v, self._A_v = np.eye(nu), np.zeros(nu), np.zeros((nb + ng, nu))
         self._lower_v, self._upper_v = np.zeros(nb + ng), np.zeros(nb + ng)
-        self._LT, self._v, self._du = np.zeros((nu, nu)), np.zeros(nu), np.zeros(nu)
+        self._rows_v, self._lower_rows, self._upper_rows = self._A_v[nb:], self._lower_v[nb:], self._upper_v[nb:]
+        self._out = {"M": self._M, "m": self._m, "H": self._H, "f": self._f, "lower": self._lower,
+                     "upper": self._upper, "A_v": self._A_v, "f_v": self._f_v}
         self._lib = _condense_library()
         if self._lib is not None:
-            self._work = np.zeros((NX, nu))
             arrays = dict(zip(BLOCKS, self._blocks.outputs))
-            arrays.update(zip(("lbg", "ubg", "lbu", "ubu"), self._bounds), u_bar=self._u_bar, Z=self._work,
-                          row_node=self.row_node, **self._out)
-            self._data = _CondenseData(N, ng, *[arrays[name].ctypes.data for name, _ in _CondenseData._fields_[2:]])
+            arrays.update(zip(("lbg", "ubg", "lbu", "ubu"), self._bounds), u_bar=self._u_bar, Z=np.zeros((NX, nu)),
+                          LT=np.zeros((nu, nu)), row_node=self.row_node, box=self.box, **self._out)
+            self._arrays = arrays  # the C side holds their addresses
+            self._data = _CondenseData(N, ng, nb, *[arrays[name].ctypes.data for name, _ in _CondenseData._fields_[3:]])
             self._data_ref = ctypes.byref(self._data)
-            factor = {"box": self.box, "H": self._H, "f": self._f, "C": self._C, "LT": self._LT, "A_v": self._A_v,
-                      "f_v": self._f_v}
-            self._factor = _FactorData(nu, ng, nb, *[factor[name].ctypes.data for name, _ in _FactorData._fields_[3:]])
-            self._factor_ref = ctypes.byref(self._factor)
-            self._recover_args = (nu, self._LT.ctypes.data, self._v.ctypes.data, self._du.ctypes.data)
         self.sense = np.zeros(nb + ng, dtype=np.int32)
         self.sense[nb:] = SOFT
         self.model = daqp.Model()
         self._ready = False
 
     def _condensed_qp(self, w_guess: np.ndarray, p: np.ndarray) -> bool:
-        """The condensed QP at (w_guess, p), in du (H, f, C, M, m, bounds) and in v; False: H not definite."""
+        """The condensed QP at (w_guess, p), in du (H, f, bounds) and in v (A_v, f_v, M, m); False: H not
+        definite."""
         outputs = self._blocks(w_guess, p)
         self._u_bar[:] = w_guess[self.u_index]
         nb = self.box.size
         if self._lib is not None:
             self._lib.swmrctl_condense(self._data_ref)
-            definite = self._lib.swmrctl_factor(self._factor_ref) == 0
+            definite = self._lib.swmrctl_factor(self._data_ref) == 0
         else:
-            condense_numpy(self.ocp.N, self.row_node, dict(zip(BLOCKS, outputs)), *self._bounds, self._u_bar,
-                           self._out)
-            self._L_inv = factor_numpy(self._H, self._f, self._C, self.box, self._A_v, self._f_v)
-            definite = self._L_inv is not None
+            blocks = dict(zip(BLOCKS, outputs))
+            condense_numpy(self.ocp.N, self.row_node, blocks, *self._bounds, self._u_bar, self._out)
+            definite = factor_numpy(self.ocp.N, self.row_node, blocks, self.box, self._out)
         self._lower_v[:nb], self._upper_v[:nb] = self._lower[self.box], self._upper[self.box]
-        self._lower_v[nb:], self._upper_v[nb:] = self._lower_rows, self._upper_rows
+        self._lower_rows[:], self._upper_rows[:] = self._lower[self.nu:], self._upper[self.nu:]
         return definite
-
-    def _input_step(self, v: np.ndarray) -> np.ndarray:
-        """du = L^-1 v."""
-        if self._lib is None:
-            return self._L_inv @ v
-        self._v[:] = v
-        self._lib.swmrctl_recover(*self._recover_args)
-        return self._du
 
     def _setup(self):
         self.model.setup(self._H_v, self._f_v, self._A_v, self._upper_v, self._lower_v, self.sense)
@@ -286,13 +270,12 @@ class DaqpRti(Backend):
         v, _, exitflag, info = self.model.solve()
         ok = exitflag > 0 and math.isfinite(v.dot(v))  # a NaN or inf anywhere makes the dot one
         if ok:
-            du = self._input_step(v)
             t2 = time.perf_counter()
-            delta = self._M @ du
+            delta = self._M @ v
             delta += self._m
             w = delta[self._w_of]
             w += w_guess
-            row = self._C @ du
+            row = self._rows_v @ v
             slack = np.maximum(row - self._upper_rows, self._lower_rows - row)
             np.maximum(slack, 0.0, out=slack)
         else:

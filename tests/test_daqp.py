@@ -39,21 +39,18 @@ def test_warm_started_solves_stay_equal(controller):
 
 
 def test_compiled_condensing_equals_numpy(controller):
-    """condense.c (condensing, factorisation) and its numpy statement give the same QP."""
+    """condense.c (condensing, factorisation, the QP in v) and its numpy statement give the same QP."""
     backend = DaqpRti(controller.ocp)
     assert backend._lib is not None, "no C compiler: the compiled condensing is not tested"
     w, p = moving_problem(controller, 0.95)
     assert backend._condensed_qp(w, p)
     out = {k: np.zeros_like(v) for k, v in backend._out.items()}
-    condense_numpy(controller.ocp.N, backend.row_node, dict(zip(BLOCKS, backend._blocks.outputs)), *backend._bounds,
-                   backend._u_bar, out)
-    for key in ("H", "f", "C", "lower", "upper", "m"):
+    blocks = dict(zip(BLOCKS, backend._blocks.outputs))
+    condense_numpy(controller.ocp.N, backend.row_node, blocks, *backend._bounds, backend._u_bar, out)
+    for key in ("H", "f", "lower", "upper", "m"):
         np.testing.assert_allclose(out[key], backend._out[key], rtol=1e-12, atol=1e-12, err_msg=key)
-    states = NX * (controller.ocp.N + 1)  # M's rows of delta chi_0 .. chi_N
-    np.testing.assert_allclose(out["M"][:states], backend._M[:states], rtol=0, atol=1e-12)
-    A_v, f_v = np.zeros_like(backend._A_v), np.zeros_like(backend._f_v)
-    L_inv = factor_numpy(backend._H, backend._f, backend._C, backend.box, A_v, f_v)
-    np.testing.assert_allclose(A_v, backend._A_v, rtol=0, atol=1e-10)
-    np.testing.assert_allclose(f_v, backend._f_v, rtol=0, atol=1e-10)
-    v = np.linspace(-1.0, 1.0, backend.nu)
-    np.testing.assert_allclose(backend._input_step(v), L_inv @ v, rtol=0, atol=1e-10)
+    assert factor_numpy(controller.ocp.N, backend.row_node, blocks, backend.box, out)
+    for key in ("M", "A_v", "f_v"):
+        np.testing.assert_allclose(out[key], backend._out[key], rtol=0, atol=1e-10, err_msg=key)
+    X = backend._M[NX * (controller.ocp.N + 1):]  # du = X v: X X' is the inverse of H
+    np.testing.assert_allclose(backend._H @ X @ X.T, np.eye(backend.nu), rtol=0, atol=1e-9)
