@@ -8,12 +8,13 @@ increments and the slacks only:
     min 1/2 du' H du + f' du + rho 1'sigma + eps/2 |sigma|^2
     s.t. lbg - g_hat - sigma <= C du <= ubg - g_hat + sigma,  sigma >= 0,  box on u
 
-The condensing is numeric: one compiled CasADi function of (w_bar, p), O(N) in size, gives every
-stage's blocks (A_j, B_j, h, the Gauss-Newton cost blocks Rx'Rx, Ru'Rx, Ru'Ru, Rx'r, Ru'r of every
-node, and each inequality row's gradient in its node's state and input); a small C routine
-(condense.c) forms H, f, the bounds and m from them in O(N^2) flops, factors H = L'L and writes the
-QP in v = L du (identity Hessian, rows C L^-1, delta_w = M v + m). (Expanding the condensed
-QP symbolically instead gives an expression, and a gcc time, growing as N^2: 226 s at N = 40.)
+The condensing is numeric: one compiled CasADi function of (w_bar, p), whose code does not grow with
+the horizon (solvers/stage_blocks.py), gives every stage's blocks (A_j, B_j, h, the Gauss-Newton cost
+blocks Rx'Rx, Ru'Rx, Ru'Ru, Rx'r, Ru'r of every node, and each inequality row's gradient in its node's
+state and input); a small C routine (condense.c) forms H, f, the bounds and m from them in O(N^2)
+flops, factors H = L'L and writes the QP in v = L du (identity Hessian, rows C L^-1, delta_w = M v + m).
+(Expanding the condensed QP symbolically instead gives an expression, and a gcc time, growing as N^2:
+226 s at N = 40.)
 DAQP (a dual active-set solver) solves the small dense QP, warm-started with the previous active
 set. The slacks are DAQP's own soft constraints, so the QP has only the 3N input increments as
 variables; the tiny eps keeps the slack subproblem strictly convex, and the L1 term stays exact
@@ -27,7 +28,6 @@ import math
 import time
 from pathlib import Path
 
-import casadi as ca
 import daqp
 import numpy as np
 
@@ -36,68 +36,9 @@ from swmrctl.model import NU, NX
 from swmrctl.ocp import OCP
 
 from .base import Backend, Solution
+from .stage_blocks import BLOCKS, stage_blocks_function
 
 SLACK_CURVATURE = 1e-3
-
-BLOCKS = ("A", "B", "h", "Qxx", "Qux", "Quu", "qx", "qu", "Gx", "Gu", "g")
-
-
-def _rows(block: ca.SX) -> ca.SX:
-    """A matrix's entries row by row (CasADi stores column by column)."""
-    return ca.vec(ca.densify(block).T)
-
-
-def _row_nodes(J: ca.SX, ocp: OCP) -> np.ndarray:
-    """The node (0..N) of every row of a Jacobian in w; an error where a row couples two nodes."""
-    node_of = np.empty(ocp.nw, dtype=int)  # each variable's node, from the OCP's index tables
-    for j in range(ocp.N + 1):
-        node_of[ocp.state_index[j]] = j
-        if j < ocp.N:
-            node_of[ocp.input_index[j]] = j
-    rows, cols = (np.asarray(v, dtype=int) for v in J.sparsity().get_triplet())
-    node = np.full(J.shape[0], -1)
-    for r, n in zip(rows, node_of[cols]):
-        if node[r] not in (-1, n):
-            raise ValueError("an OCP row depends on two nodes: the condensing needs stage-wise rows")
-        node[r] = n
-    return np.maximum(node, 0)  # a row on no variable: any node
-
-
-def stage_blocks_function(ocp: OCP) -> tuple[ca.Function, np.ndarray]:
-    """(w_bar, p) -> the stage blocks that condense.c reads (every matrix row by row); each
-    inequality row's node."""
-    N, w = ocp.N, ocp.w
-    xc = lambda j: ocp.state_index[j].tolist()  # noqa: E731
-    uc = lambda j: ocp.input_index[j].tolist()  # noqa: E731
-    Jh = ca.jacobian(ocp.equality, w)
-    Jr = ca.jacobian(ocp.residual, w)
-    Jg = ca.jacobian(ocp.inequality, w)
-    _row_nodes(Jr, ocp)  # every cost row on one node: no cross-node cost blocks
-    row_node = _row_nodes(Jg, ocp)
-    dyn = lambda j: ocp.equality_index[j + 1].tolist()  # noqa: E731  rows chi_{j+1} - F(chi_j, u_j)
-    A = [-Jh[dyn(j), xc(j)] for j in range(N)]
-    B = [-Jh[dyn(j), uc(j)] for j in range(N)]
-    Rx = [Jr[:, xc(j)] for j in range(N + 1)]
-    Ru = [Jr[:, uc(j)] for j in range(N)]
-    r = ocp.residual
-    Gx, Gu = ca.SX(ocp.ng, NX), ca.SX(ocp.ng, NU)
-    for j in range(N + 1):  # each row is nonzero at its own node only: the sum picks it
-        Gx += Jg[:, xc(j)]
-        if j < N:
-            Gu += Jg[:, uc(j)]
-    out = {
-        "A": ca.vertcat(*map(_rows, A)), "B": ca.vertcat(*map(_rows, B)),
-        "h": ca.densify(ocp.equality[ocp.equality_index.ravel().tolist()]),  # node by node
-        "Qxx": ca.vertcat(*[_rows(ca.mtimes(R.T, R)) for R in Rx]),
-        "Qux": ca.vertcat(*[_rows(ca.mtimes(Ru[j].T, Rx[j])) for j in range(N)]),
-        "Quu": ca.vertcat(*[_rows(ca.mtimes(R.T, R)) for R in Ru]),
-        "qx": ca.vertcat(*[ca.densify(ca.mtimes(R.T, r)) for R in Rx]),
-        "qu": ca.vertcat(*[ca.densify(ca.mtimes(R.T, r)) for R in Ru]),
-        "Gx": _rows(Gx), "Gu": _rows(Gu), "g": ca.densify(ocp.inequality),
-    }
-    fn = ca.Function("condensing_blocks", [w, ocp.p], [out[k] for k in BLOCKS], ["w_bar", "p"], list(BLOCKS))
-    return fn, row_node.astype(np.int32)
-
 
 class _CondenseData(ctypes.Structure):
     _fields_ = [("N", ctypes.c_int), ("ng", ctypes.c_int), ("nb", ctypes.c_int), ("row_node", ctypes.c_void_p),
@@ -190,8 +131,6 @@ class DaqpRti(Backend):
         super().__init__(ocp)
         N = ocp.N
         fn, self.row_node = stage_blocks_function(ocp)
-        # O(N) in size: -O1 even where `optimisation_flags` would fall back to -O0 (measured at N = 40:
-        # 21 us a call instead of ~200 us, for ~15 s of gcc once)
         self._blocks = BufferedFunction(compile_function(fn, ("-O1",)))
         nu, ng, nw = NU * N, ocp.ng, ocp.nw
         self.nu, self.ng = nu, ng

@@ -54,3 +54,35 @@ def test_compiled_condensing_equals_numpy(controller):
         np.testing.assert_allclose(out[key], backend._out[key], rtol=0, atol=1e-10, err_msg=key)
     X = backend._M[NX * (controller.ocp.N + 1):]  # du = X v: X X' is the inverse of H
     np.testing.assert_allclose(backend._H @ X @ X.T, np.eye(backend.nu), rtol=0, atol=1e-9)
+
+
+def test_stage_blocks_are_the_expressions_of_the_ocp(controller):
+    """The stage-wise function (one compiled function per distinct stage, mapped) gives every block bit for bit as
+    the OCP's expressions do."""
+    import casadi as ca
+
+    from solvers.stage_blocks import block_expressions
+
+    ocp = controller.ocp
+    expressions, row_node = block_expressions(ocp)
+    reference = ca.Function("reference", [ocp.w, ocp.p], [expressions[k] for k in BLOCKS])
+    backend = DaqpRti(ocp)
+    np.testing.assert_array_equal(backend.row_node, row_node)
+    for speed in (0.4, 0.95):
+        w, p = moving_problem(controller, speed)
+        for key, expected, got in zip(BLOCKS, reference(w, p), backend._blocks(w, p)):
+            np.testing.assert_array_equal(got, np.asarray(expected).ravel(), err_msg=key)
+
+
+def test_stage_blocks_code_does_not_grow_with_the_horizon(tmp_path):
+    """The interior stages share one function: at N = 40 the compiled code computes with as many operations as at
+    N = 10 (what gcc takes its time over), and so do its calls."""
+    from solvers.stage_blocks import stage_blocks_function
+
+    code = {}
+    for N in (10, 40):
+        fn, _ = stage_blocks_function(controller_at_horizon(tmp_path, N).ocp)
+        inner = [f.n_instructions() for f in fn.find_functions() if f.class_name() == "SXFunction"]
+        code[N] = (sum(inner), fn.n_instructions())
+    assert code[40] == code[10]
+    assert code[40][0] < 5000  # the O(N) function had 62k operations at N = 40
