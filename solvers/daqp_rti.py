@@ -44,7 +44,7 @@ class _CondenseData(ctypes.Structure):
     _fields_ = [("N", ctypes.c_int), ("ng", ctypes.c_int), ("nb", ctypes.c_int), ("row_node", ctypes.c_void_p),
                 ("box", ctypes.c_void_p)] + [
         (name, ctypes.c_void_p) for name in (*BLOCKS, "lbg", "ubg", "lbu", "ubu", "u_bar", "M", "m", "H", "f",
-                                             "lower", "upper", "Z", "LT", "A_v", "f_v")
+                                             "lower", "upper", "Z", "L", "A_v", "f_v")
     ]
 
 
@@ -158,8 +158,8 @@ class DaqpRti(Backend):
         self._lib = _condense_library()
         if self._lib is not None:
             arrays = dict(zip(BLOCKS, self._blocks.outputs))
-            arrays.update(zip(("lbg", "ubg", "lbu", "ubu"), self._bounds), u_bar=self._u_bar, Z=np.zeros((NX, nu)),
-                          LT=np.zeros((nu, nu)), row_node=self.row_node, box=self.box, **self._out)
+            arrays.update(zip(("lbg", "ubg", "lbu", "ubu"), self._bounds), u_bar=self._u_bar, Z=np.zeros((2 * NX, nu)),
+                          L=np.zeros((nu, nu)), row_node=self.row_node, box=self.box, **self._out)
             self._arrays = arrays  # the C side holds their addresses
             self._data = _CondenseData(N, ng, nb, *[arrays[name].ctypes.data for name, _ in _CondenseData._fields_[3:]])
             self._data_ref = ctypes.byref(self._data)
