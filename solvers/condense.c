@@ -44,6 +44,10 @@ typedef struct {
     double *lower, *upper;  /* nu + ng: the box of du, then the rows' bounds on C du (C = J_g M's rows in du) */
     double *Z;  /* work, 2 x NX x nu */
     double *L, *A_v, *f_v;  /* swmrctl_factor's: nu x nu, (nb + ng) x nu, nu */
+    double *lower_v, *upper_v;  /* nb + ng: the bounds of A_v v (the box's at `box`, then the rows') */
+    const int *node_order;  /* nw: the place in w of each entry of delta_w in node order */
+    const double *v, *w_guess;  /* swmrctl_recover's input: nu, nw */
+    double *w, *slack;  /* its output: nw, ng */
 } condense_data;
 
 /* out[k] (+)= sum_{b < NX} c[cs b] in[nu b + k] for k in [0, w): one output row from NX input rows */
@@ -149,6 +153,12 @@ HOT int swmrctl_condense(condense_data *d) {
         d->lower[k] = d->lbu[k] - d->u_bar[k];
         d->upper[k] = d->ubu[k] - d->u_bar[k];
     }
+    for (int b = 0; b < d->nb; ++b) {
+        d->lower_v[b] = d->lower[d->box[b]];
+        d->upper_v[b] = d->upper[d->box[b]];
+    }
+    memcpy(d->lower_v + d->nb, d->lower + nu, sizeof(double) * ng);
+    memcpy(d->upper_v + d->nb, d->upper + nu, sizeof(double) * ng);
     return 0;
 }
 
@@ -270,6 +280,42 @@ HOT int swmrctl_factor(condense_data *d) {
     for (int i = 0; i < nu; ++i) {
         const double a = d->f[i], *Xi = X + nu * i;
         for (int k = 0; k <= i; ++k) f_v[k] += a * Xi[k];
+    }
+    return 0;
+}
+
+/* sum_{k < n} x_k y_k with four partial sums: the chain of dependent additions, not the multiplications, bounds
+ * a dot product's speed */
+static inline double dot(const double *x, const double *y, int n) {
+    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+    int k = 0;
+    for (; k + 4 <= n; k += 4) {
+        s0 += x[k] * y[k];
+        s1 += x[k + 1] * y[k + 1];
+        s2 += x[k + 2] * y[k + 2];
+        s3 += x[k + 3] * y[k + 3];
+    }
+    for (; k < n; ++k) s0 += x[k] * y[k];
+    return (s0 + s1) + (s2 + s3);
+}
+
+/* DAQP's solution v back to the OCP: w = w_guess + M v + m (each row over its support, put in its place in w), and
+ * each inequality row's slack max(0, A_v,r v - upper, lower - A_v,r v). Returns 1 where v is not finite. */
+HOT int swmrctl_recover(condense_data *d) {
+    const int N = d->N, nu = NU * N, ng = d->ng, nb = d->nb, states = NX * (N + 1);
+    const double *v = d->v, *M = d->M, *m = d->m;
+    for (int k = 0; k < nu; ++k)
+        if (!(v[k] - v[k] == 0.0)) return 1;  /* NaN or inf */
+    for (int i = 0; i < states + nu; ++i) {  /* Y_j's support [0, NU j); X's row k: [0, k] */
+        const int width = i < states ? NU * (i / NX) : i - states + 1, at = d->node_order[i];
+        d->w[at] = d->w_guess[at] + (m[i] + dot(M + nu * i, v, width));
+    }
+    for (int r = 0; r < ng; ++r) {
+        const int n = d->row_node[r], width = n < N ? NU * n + NU : nu;
+        const double row = dot(d->A_v + nu * (nb + r), v, width);
+        const double above = row - d->upper_v[nb + r], below = d->lower_v[nb + r] - row;
+        const double s = above > below ? above : below;
+        d->slack[r] = s > 0.0 ? s : 0.0;
     }
     return 0;
 }

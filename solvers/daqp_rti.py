@@ -44,7 +44,8 @@ class _CondenseData(ctypes.Structure):
     _fields_ = [("N", ctypes.c_int), ("ng", ctypes.c_int), ("nb", ctypes.c_int), ("row_node", ctypes.c_void_p),
                 ("box", ctypes.c_void_p)] + [
         (name, ctypes.c_void_p) for name in (*BLOCKS, "lbg", "ubg", "lbu", "ubu", "u_bar", "M", "m", "H", "f",
-                                             "lower", "upper", "Z", "L", "A_v", "f_v")
+                                             "lower", "upper", "Z", "L", "A_v", "f_v", "lower_v", "upper_v",
+                                             "node_order", "v", "w_guess", "w", "slack")
     ]
 
 
@@ -52,13 +53,13 @@ FLAGS = ("-O3",)
 
 
 def _condense_library():
-    """condense.c's functions (condense, factor), compiled once; None without a C compiler."""
+    """condense.c's functions (condense, factor, recover), compiled once; None without a C compiler."""
     source = (Path(__file__).with_name("condense.c")).read_bytes()
     library = shared_library("condense", source, FLAGS)
     if library is None:
         return None
     lib = ctypes.CDLL(str(library))
-    for fn in (lib.swmrctl_condense, lib.swmrctl_factor):
+    for fn in (lib.swmrctl_condense, lib.swmrctl_factor, lib.swmrctl_recover):
         fn.argtypes, fn.restype = [ctypes.POINTER(_CondenseData)], ctypes.c_int
     return lib
 
@@ -137,8 +138,8 @@ class DaqpRti(Backend):
         self.u_index = ocp.input_index.ravel()  # u_0, u_1, ...: the order of du
         # condense.c's M and m hold delta_w = M v + m in node order (chi_0 .. chi_N, then u_0 .. u_{N-1});
         # this takes them to the OCP's layout of w.
-        node_order = np.concatenate([ocp.state_index.ravel(), self.u_index])
-        self._w_of = np.argsort(node_order)
+        self._node_order = np.concatenate([ocp.state_index.ravel(), self.u_index]).astype(np.int32)
+        self._w_of = np.argsort(self._node_order)
         self._bounds = (ocp.lbg.copy(), ocp.ubg.copy(), ocp.lbw[self.u_index].copy(), ocp.ubw[self.u_index].copy())
         self._u_bar = np.zeros(nu)
         # The condensed QP's arrays, in DAQP's layout: DAQP keeps pointers to them, and every step
@@ -158,8 +159,11 @@ class DaqpRti(Backend):
         self._lib = _condense_library()
         if self._lib is not None:
             arrays = dict(zip(BLOCKS, self._blocks.outputs))
+            self._v, self._w_guess, self._w, self._slack = np.zeros(nu), np.zeros(nw), np.zeros(nw), np.zeros(ng)
             arrays.update(zip(("lbg", "ubg", "lbu", "ubu"), self._bounds), u_bar=self._u_bar, Z=np.zeros((2 * NX, nu)),
-                          L=np.zeros((nu, nu)), row_node=self.row_node, box=self.box, **self._out)
+                          L=np.zeros((nu, nu)), row_node=self.row_node, box=self.box, lower_v=self._lower_v,
+                          upper_v=self._upper_v, node_order=self._node_order, v=self._v, w_guess=self._w_guess,
+                          w=self._w, slack=self._slack, **self._out)
             self._arrays = arrays  # the C side holds their addresses
             self._data = _CondenseData(N, ng, nb, *[arrays[name].ctypes.data for name, _ in _CondenseData._fields_[3:]])
             self._data_ref = ctypes.byref(self._data)
@@ -181,9 +185,29 @@ class DaqpRti(Backend):
             blocks = dict(zip(BLOCKS, outputs))
             condense_numpy(self.ocp.N, self.row_node, blocks, *self._bounds, self._u_bar, self._out)
             definite = factor_numpy(self.ocp.N, self.row_node, blocks, self.box, self._out)
-        self._lower_v[:nb], self._upper_v[:nb] = self._lower[self.box], self._upper[self.box]
-        self._lower_rows[:], self._upper_rows[:] = self._lower[self.nu:], self._upper[self.nu:]
+            self._lower_v[:nb], self._upper_v[:nb] = self._lower[self.box], self._upper[self.box]
+            self._lower_rows[:], self._upper_rows[:] = self._lower[self.nu:], self._upper[self.nu:]
         return definite
+
+    def _recovered(self, v: np.ndarray, w_guess: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """(w, slack) of DAQP's solution v: w = w_guess + M v + m in the OCP's layout, each row's slack; None
+        where v is not finite."""
+        if self._lib is not None:
+            self._v[:] = v
+            self._w_guess[:] = w_guess
+            if self._lib.swmrctl_recover(self._data_ref):
+                return None
+            return self._w.copy(), self._slack.copy()
+        if not math.isfinite(v.dot(v)):  # a NaN or inf anywhere makes the dot one
+            return None
+        delta = self._M @ v
+        delta += self._m
+        w = delta[self._w_of]
+        w += w_guess
+        row = self._rows_v @ v
+        slack = np.maximum(row - self._upper_rows, self._lower_rows - row)
+        np.maximum(slack, 0.0, out=slack)
+        return w, slack
 
     def _setup(self):
         self.model.setup(self._H_v, self._f_v, self._A_v, self._upper_v, self._lower_v, self.sense)
@@ -207,18 +231,9 @@ class DaqpRti(Backend):
         else:  # the same arrays, new contents (the Hessian stays the identity)
             self.model.update(f=self._f_v, A=self._A_v, bupper=self._upper_v, blower=self._lower_v)
         v, _, exitflag, info = self.model.solve()
-        ok = exitflag > 0 and math.isfinite(v.dot(v))  # a NaN or inf anywhere makes the dot one
-        if ok:
-            t2 = time.perf_counter()
-            delta = self._M @ v
-            delta += self._m
-            w = delta[self._w_of]
-            w += w_guess
-            row = self._rows_v @ v
-            slack = np.maximum(row - self._upper_rows, self._lower_rows - row)
-            np.maximum(slack, 0.0, out=slack)
-        else:
-            t2 = time.perf_counter()
-            w, slack = w_guess, np.zeros(self.ng)
+        t2 = time.perf_counter()
+        recovered = self._recovered(v, w_guess) if exitflag > 0 else None
+        ok = recovered is not None
+        w, slack = recovered if ok else (w_guess, np.zeros(self.ng))
         return Solution(w, slack, ok, f"daqp exit flag {exitflag}", (t1 - t0) * 1e3, (t2 - t1) * 1e3,
                         int(info.get("iterations", 1)))

@@ -54,6 +54,23 @@ def test_compiled_condensing_equals_numpy(controller):
         np.testing.assert_allclose(out[key], backend._out[key], rtol=0, atol=1e-10, err_msg=key)
     X = backend._M[NX * (controller.ocp.N + 1):]  # du = X v: X X' is the inverse of H
     np.testing.assert_allclose(backend._H @ X @ X.T, np.eye(backend.nu), rtol=0, atol=1e-9)
+    # the bounds in v: the box's, then the rows'
+    for side in ("lower", "upper"):
+        in_du, in_v = backend._out[side], getattr(backend, f"_{side}_v")
+        np.testing.assert_array_equal(in_v, np.concatenate([in_du[backend.box], in_du[backend.nu:]]), err_msg=side)
+    # DAQP's solution back to w and the slacks: condense.c's recover against numpy
+    v = np.linspace(-0.1, 0.1, backend.nu)
+    compiled = backend._recovered(v, w)
+    lib, backend._lib = backend._lib, None
+    try:
+        in_numpy = backend._recovered(v, w)
+        assert backend._recovered(np.where(np.arange(v.size) == 3, np.inf, v), w) is None
+    finally:
+        backend._lib = lib
+    assert backend._recovered(np.where(np.arange(v.size) == 3, np.nan, v), w) is None
+    for name, a, b in zip(("w", "slack"), compiled, in_numpy):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12, err_msg=name)
+    assert compiled[1].max() > 0.0  # some row is violated at that v: the slacks are tested
 
 
 def test_stage_blocks_are_the_expressions_of_the_ocp(controller):
