@@ -5,6 +5,11 @@ wall time per control step (what `timing_ms.step_*` of a run reports) and its ph
 log.csv and summary.json (see `swmrctl.log_schema`): stg (the reference at the nodes, Algorithm 1
 from the measured state, shift and packing), linearise (the backend's QP data), solve (the backend's
 solve) and rest (FSM, wheel-command mapping, clamping).
+
+A shared machine's speed drifts within seconds (a whole run of one backend slowed 1.6x, every phase alike,
+against the next run of the same backend), and backends measured one after the other meet different
+speeds. `repeat` > 1 runs every backend that many times, in turn (a, b, c, a, b, c, ...), and pools the
+Moving steps of its runs: each backend then meets the same drift.
 """
 
 from __future__ import annotations
@@ -31,7 +36,8 @@ def _machine() -> str:
     return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}"
 
 
-def measure(robot: str, trajectory: str, solver: str) -> dict:
+def _run(robot: str, trajectory: str, solver: str) -> dict:
+    """One run of `solver` in the simulator: its build time and each Moving step's phases."""
     from .app import build_scenario, execute, make_target
     from .interfaces import State
 
@@ -48,12 +54,35 @@ def measure(robot: str, trajectory: str, solver: str) -> dict:
         "solve": [r.info.solve_ms for r in moving],
     }
     parts["rest"] = [s - a - b - c for s, a, b, c in zip(parts["step"], parts["stg"], parts["linearise"], parts["solve"])]
-    stats = {k: (float(np.percentile(v, 50)), float(np.percentile(v, 99))) for k, v in parts.items()}
-    all_steps = [r.step_ms for r in log.rows]
-    stats["all steps"] = (float(np.percentile(all_steps, 50)), float(np.percentile(all_steps, 99)))
-    return {"solver": solver, "stats": stats, "steps": len(moving), "build_s": build_s,
+    parts["all steps"] = [r.step_ms for r in log.rows]
+    return {"solver": solver, "parts": parts, "steps": len(moving), "build_s": build_s,
             "violations": summary["bounds"]["violations"], "e_p_avg": summary["tracking"]["e_p_avg"],
             "wheels": scenario.robot.n, "N": scenario.robot.nmpc.horizon}
+
+
+def _pooled(runs: list[dict]) -> dict:
+    """The runs of one backend as one: p50 and p99 over all their steps, the first run's build time (the
+    others find its compiled code), Moving steps and violations summed, the worst average error."""
+    first = runs[0]
+    stats = {k: np.concatenate([r["parts"][k] for r in runs]) for k in first["parts"]}
+    stats = {k: (float(np.percentile(v, 50)), float(np.percentile(v, 99))) for k, v in stats.items()}
+    return {"solver": first["solver"], "stats": stats, "steps": sum(r["steps"] for r in runs),
+            "build_s": first["build_s"], "violations": sum(r["violations"] for r in runs),
+            "e_p_avg": max(r["e_p_avg"] for r in runs), "wheels": first["wheels"], "N": first["N"], "runs": len(runs)}
+
+
+def measure_in_turn(robot: str, trajectory: str, solvers: list[str], repeat: int = 1, status=None) -> list[dict]:
+    """Every backend `repeat` times, in turn, each pooled over its runs (see the module's docstring)."""
+    runs: dict[str, list[dict]] = {name: [] for name in solvers}
+    for k in range(repeat):
+        for name in solvers:
+            label = f"{name}" + (f" ({k + 1}/{repeat})" if repeat > 1 else "")
+            if status is None:
+                runs[name].append(_run(robot, trajectory, name))
+            else:
+                with status(label):
+                    runs[name].append(_run(robot, trajectory, name))
+    return [_pooled(runs[name]) for name in solvers]
 
 
 def json_row(r: dict) -> dict:
@@ -65,12 +94,14 @@ def json_row(r: dict) -> dict:
 
 
 def write_json(path, robot: str, trajectory: str, results: list[dict], per_case: bool = False) -> None:
-    """The table as JSON: machine, robot, trajectory and a row per backend (per wheels and N too: --scaling)."""
+    """The table as JSON: machine, robot, trajectory, runs per backend and a row per backend (per wheels and N
+    too: --scaling)."""
     import json
     from pathlib import Path
 
     rows = [{**({"wheels": r["wheels"], "N": r["N"]} if per_case else {}), **json_row(r)} for r in results]
-    data = {"machine": _machine(), "robot": robot, "trajectory": trajectory, "results": rows}
+    data = {"machine": _machine(), "robot": robot, "trajectory": trajectory,
+            "repeat": results[0]["runs"] if results else 1, "results": rows}
     Path(path).write_text(json.dumps(data, indent=2) + "\n")
 
 
@@ -90,8 +121,9 @@ def installed(solvers: list[str] | tuple[str, ...] | None, default: tuple[str, .
     return list(solvers)
 
 
-def bench(robot: str, trajectory: str, solvers: list[str] | None, json_file=None) -> list[dict]:
-    """Every backend (default: every installed one) on one scenario, one after the other in this process.
+def bench(robot: str, trajectory: str, solvers: list[str] | None, json_file=None, repeat: int = 1) -> list[dict]:
+    """Every backend (default: every installed one) on one scenario, one after the other in this process, each
+    `repeat` times in turn.
 
     Raises BadInput for a backend that is not installed or a bad robot or trajectory file."""
     from rich.console import Console
@@ -104,14 +136,13 @@ def bench(robot: str, trajectory: str, solvers: list[str] | None, json_file=None
     console = Console(width=max(120, Console().width))
     if not solvers:
         solvers = [name for name, info in registry.BACKENDS.items() if info.installed()]
-    results = []
-    for name in solvers:
-        try:
+    try:
+        for name in solvers:
             registry.get(name)
-            with console.status(f"running {robot} / {trajectory} with {name} ..."):
-                results.append(measure(robot, trajectory, name))
-        except (ConfigError, registry.BackendUnavailable) as exc:
-            raise BadInput(str(exc)) from exc
+        status = lambda label: console.status(f"running {robot} / {trajectory} with {label} ...")  # noqa: E731
+        results = measure_in_turn(robot, trajectory, solvers, repeat, status)
+    except (ConfigError, registry.BackendUnavailable) as exc:
+        raise BadInput(str(exc)) from exc
     table = Table(title=f"control step \\[ms], p50 / p99 over Moving steps: {robot}, {trajectory}")
     table.add_column("backend")
     for col in ("step", "stg", "linearise", "solve", "rest", "all steps"):
@@ -126,7 +157,8 @@ def bench(robot: str, trajectory: str, solvers: list[str] | None, json_file=None
                                                                             "rest", "all steps")],
                       ratio, f"{r['build_s']:.2f}")
     console.print(table)
-    console.print(f"machine: {_machine()}; {results[0]['steps'] if results else 0} Moving steps per backend")
+    runs = f" over {repeat} runs in turn" if repeat > 1 else ""
+    console.print(f"machine: {_machine()}; {results[0]['steps'] if results else 0} Moving steps per backend{runs}")
     if json_file is not None:
         write_json(json_file, robot, trajectory, results)
     return results
@@ -159,9 +191,10 @@ SCALING_SOLVERS = ("daqp-rti", "clarabel-rti", "acados-rti")
 
 
 def scaling(robot: str = "mpo700", solvers=None, trajectory: str = "quick-slalom", horizons=(5, 10, 20, 40),
-            wheel_counts=(2, 3, 4, 6), json_file=None) -> list[dict]:
+            wheel_counts=(2, 3, 4, 6), json_file=None, repeat: int = 1) -> list[dict]:
     """Step time of each RTI backend (acados-rti beside the others) against horizon N on `robot`, and
-    against the number of wheels at N = 5 (its wheels put on a circle). Raises BadInput as `bench`."""
+    against the number of wheels at N = 5 (its wheels put on a circle), each backend `repeat` times in turn
+    per case. Raises BadInput as `bench`."""
     import tempfile
     from pathlib import Path
 
@@ -181,9 +214,8 @@ def scaling(robot: str = "mpo700", solvers=None, trajectory: str = "quick-slalom
     with tempfile.TemporaryDirectory() as tmp:
         for wheels, N in cases:
             path = str(_robot_file(Path(tmp), robot, wheels, N))
-            for name in solvers:
-                with console.status(f"{wheels} wheels, N = {N}, {name} ..."):
-                    results.append(measure(path, trajectory, name))
+            status = lambda label: console.status(f"{wheels} wheels, N = {N}, {label} ...")  # noqa: E731
+            results += measure_in_turn(path, trajectory, solvers, repeat, status)
     table = Table(title=f"scaling on {base.name}, {trajectory}: Moving step \\[ms] p50 / p99 (and the solve alone), "
                         f"build \\[s]; fastest / acados-rti p50, p99")
     for col in ("wheels", "N", *solvers):
@@ -204,7 +236,7 @@ def scaling(robot: str = "mpo700", solvers=None, trajectory: str = "quick-slalom
                        f"{best['stats']['step'][1] / yard[1]:.2f}")
         table.add_row(*row)
     console.print(table)
-    console.print(f"machine: {_machine()}")
+    console.print(f"machine: {_machine()}" + (f"; every backend {repeat} runs in turn per case" if repeat > 1 else ""))
     if json_file is not None:
         write_json(json_file, base.name, trajectory, results, per_case=True)
     return results

@@ -200,17 +200,18 @@ def bench_command(
     scaling: bool = typer.Option(False, "--scaling", help="Instead: the RTI backends (acados-rti beside the others) for N = 5..40 on the robot, and 2..6 wheels at N = 5."),
     startup: bool = typer.Option(False, "--startup", help="Instead: time to the first control step, new machine and cached."),
     json_file: Optional[Path] = typer.Option(None, "--json", help="Also write the table to this JSON file (machine, robot, trajectory, a row per backend; with --scaling per wheels and N)."),
+    repeat: int = typer.Option(1, "--repeat", min=1, help="Run every backend this many times, in turn, and pool its steps (a shared machine's speed drifts between runs)."),
 ) -> None:
     """Time the control step (p50/p99) split into its phases: stg, linearise, solve and the rest."""
     from .bench import bench, installed, scaling as scaling_bench, startup as startup_bench
 
     with _exit_status():
         if scaling:
-            scaling_bench(robot, solver, trajectory, json_file=json_file)
+            scaling_bench(robot, solver, trajectory, json_file=json_file, repeat=repeat)
         elif startup:
             startup_bench(robot, trajectory, installed(solver, ("daqp-rti", "clarabel-rti")))
         else:
-            bench(robot, trajectory, solver, json_file=json_file)
+            bench(robot, trajectory, solver, json_file=json_file, repeat=repeat)
 
 
 def main() -> None:
