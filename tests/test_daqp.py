@@ -39,21 +39,67 @@ def test_warm_started_solves_stay_equal(controller):
 
 
 def test_compiled_condensing_equals_numpy(controller):
-    """condense.c (condensing, factorisation) and its numpy statement give the same QP."""
+    """condense.c (condensing, factorisation, the QP in v) and its numpy statement give the same QP."""
     backend = DaqpRti(controller.ocp)
     assert backend._lib is not None, "no C compiler: the compiled condensing is not tested"
     w, p = moving_problem(controller, 0.95)
     assert backend._condensed_qp(w, p)
     out = {k: np.zeros_like(v) for k, v in backend._out.items()}
-    condense_numpy(controller.ocp.N, backend.row_node, dict(zip(BLOCKS, backend._blocks.outputs)), *backend._bounds,
-                   backend._u_bar, out)
-    for key in ("H", "f", "C", "lower", "upper", "m"):
+    blocks = dict(zip(BLOCKS, backend._blocks.outputs))
+    condense_numpy(controller.ocp.N, backend.row_node, blocks, *backend._bounds, backend._u_bar, out)
+    for key in ("H", "f", "lower", "upper", "m"):
         np.testing.assert_allclose(out[key], backend._out[key], rtol=1e-12, atol=1e-12, err_msg=key)
-    states = NX * (controller.ocp.N + 1)  # M's rows of delta chi_0 .. chi_N
-    np.testing.assert_allclose(out["M"][:states], backend._M[:states], rtol=0, atol=1e-12)
-    A_v, f_v = np.zeros_like(backend._A_v), np.zeros_like(backend._f_v)
-    L_inv = factor_numpy(backend._H, backend._f, backend._C, backend.box, A_v, f_v)
-    np.testing.assert_allclose(A_v, backend._A_v, rtol=0, atol=1e-10)
-    np.testing.assert_allclose(f_v, backend._f_v, rtol=0, atol=1e-10)
-    v = np.linspace(-1.0, 1.0, backend.nu)
-    np.testing.assert_allclose(backend._input_step(v), L_inv @ v, rtol=0, atol=1e-10)
+    assert factor_numpy(controller.ocp.N, backend.row_node, blocks, backend.box, out)
+    for key in ("M", "A_v", "f_v"):
+        np.testing.assert_allclose(out[key], backend._out[key], rtol=0, atol=1e-10, err_msg=key)
+    X = backend._M[NX * (controller.ocp.N + 1):]  # du = X v: X X' is the inverse of H
+    np.testing.assert_allclose(backend._H @ X @ X.T, np.eye(backend.nu), rtol=0, atol=1e-9)
+    # the bounds in v: the box's, then the rows'
+    for side in ("lower", "upper"):
+        in_du, in_v = backend._out[side], getattr(backend, f"_{side}_v")
+        np.testing.assert_array_equal(in_v, np.concatenate([in_du[backend.box], in_du[backend.nu:]]), err_msg=side)
+    # DAQP's solution back to w and the slacks: condense.c's recover against numpy
+    v = np.linspace(-0.1, 0.1, backend.nu)
+    compiled = backend._recovered(v, w)
+    lib, backend._lib = backend._lib, None
+    try:
+        in_numpy = backend._recovered(v, w)
+        assert backend._recovered(np.where(np.arange(v.size) == 3, np.inf, v), w) is None
+    finally:
+        backend._lib = lib
+    assert backend._recovered(np.where(np.arange(v.size) == 3, np.nan, v), w) is None
+    for name, a, b in zip(("w", "slack"), compiled, in_numpy):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12, err_msg=name)
+    assert compiled[1].max() > 0.0  # some row is violated at that v: the slacks are tested
+
+
+def test_stage_blocks_are_the_expressions_of_the_ocp(controller):
+    """The stage-wise function (one compiled function per distinct stage, mapped) gives every block bit for bit as
+    the OCP's expressions do."""
+    import casadi as ca
+
+    from solvers.stage_blocks import block_expressions
+
+    ocp = controller.ocp
+    expressions, row_node = block_expressions(ocp)
+    reference = ca.Function("reference", [ocp.w, ocp.p], [expressions[k] for k in BLOCKS])
+    backend = DaqpRti(ocp)
+    np.testing.assert_array_equal(backend.row_node, row_node)
+    for speed in (0.4, 0.95):
+        w, p = moving_problem(controller, speed)
+        for key, expected, got in zip(BLOCKS, reference(w, p), backend._blocks(w, p)):
+            np.testing.assert_array_equal(got, np.asarray(expected).ravel(), err_msg=key)
+
+
+def test_stage_blocks_code_does_not_grow_with_the_horizon(tmp_path):
+    """The interior stages share one function: at N = 40 the compiled code computes with as many operations as at
+    N = 10 (what gcc takes its time over), and so do its calls."""
+    from solvers.stage_blocks import stage_blocks_function
+
+    code = {}
+    for N in (10, 40):
+        fn, _ = stage_blocks_function(controller_at_horizon(tmp_path, N).ocp)
+        inner = [f.n_instructions() for f in fn.find_functions() if f.class_name() == "SXFunction"]
+        code[N] = (sum(inner), fn.n_instructions())
+    assert code[40] == code[10]
+    assert code[40][0] < 5000  # the O(N) function had 62k operations at N = 40
