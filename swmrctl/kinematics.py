@@ -56,6 +56,7 @@ class WheelKinematics:
         self.d = float(caster_offset)
         self.n = int(self.positions.shape[0])
         self._joint_1 = (float(self.b[0]), float(self.a[0]))
+        self._a, self._b = self.a.tolist(), self.b.tolist()  # plain floats for the per-step fits
 
     # ------------------------------------------------------------------ forward
     def _lateral_rows(self, c: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -78,14 +79,38 @@ class WheelKinematics:
 
         Each wheel rolls with v_iW = v_iS + d (omega + omega_i) and does not slide sideways; wheel
         states that no rigid-body motion explains leave a residual, which is slip.
+
+        The least-squares solution of `wheel_equations(beta) @ twist = (v_iW - d omega_i, 0)`, solved through its
+        normal equations, whose matrix has a fixed pattern because every wheel's two rows are orthonormal in
+        (v_x, v_y): [[n, 0, p], [0, n, q], [p, q, r]] with p = sum(d c_i - a_i), q = sum(b_i + d s_i) and
+        r = sum(a_i^2 + b_i^2 + d^2 + 2 d (b_i s_i - a_i c_i)) (c_i, s_i: cos and sin of beta_i). Its Schur
+        complement r - (p^2 + q^2) / n is n times the spread of the points (b_i - d s_i, a_i + d c_i) about
+        their mean (the wheels' contact lines, offset by d), positive for two distinct wheels.
         """
-        M = self.wheel_equations(np.asarray(beta, float))
-        rhs = np.zeros(2 * self.n)
-        rhs[:self.n] = np.asarray(drive_velocity, float) - self.d * np.asarray(steer_rate, float)
-        twist = np.linalg.lstsq(M, rhs, rcond=None)[0]
-        residual = M @ twist
-        residual -= rhs
-        return twist, float(np.abs(residual).max())
+        d, n = self.d, self.n
+        cos, sin = math.cos, math.sin
+        beta_l = beta.tolist() if isinstance(beta, np.ndarray) else [float(v) for v in beta]
+        rate_l = steer_rate.tolist() if isinstance(steer_rate, np.ndarray) else [float(v) for v in steer_rate]
+        drive_l = drive_velocity.tolist() if isinstance(drive_velocity, np.ndarray) else [float(v) for v in drive_velocity]
+        cs = [(cos(x), sin(x)) for x in beta_l]
+        u = [v - d * w for v, w in zip(drive_l, rate_l)]
+        p = q = r = r1 = r2 = r3 = 0.0
+        for (c, s), a, b, ui in zip(cs, self._a, self._b, u):
+            g = b * s - a * c + d  # the rolling row's omega coefficient
+            p += d * c - a
+            q += b + d * s
+            r += a * a + b * b + d * d + 2.0 * d * (b * s - a * c)
+            r1 += c * ui
+            r2 += s * ui
+            r3 += g * ui
+        omega = (r3 - (p * r1 + q * r2) / n) / (r - (p * p + q * q) / n)
+        vx, vy = (r1 - p * omega) / n, (r2 - q * omega) / n
+        residual = 0.0
+        for (c, s), a, b, ui in zip(cs, self._a, self._b, u):
+            rolling = c * vx + s * vy + (b * s - a * c + d) * omega - ui
+            lateral = -s * vx + c * vy + (b * c + a * s) * omega
+            residual = max(residual, abs(rolling), abs(lateral))
+        return np.array([vx, vy, omega]), residual
 
     # ------------------------------------------------------------------ inverse
     def joint_velocities(self, twist: np.ndarray) -> np.ndarray:

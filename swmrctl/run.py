@@ -145,10 +145,11 @@ def run_loop(
     log = RunLog(tracker.period, keep_rows)
     last = _LastMeasured()
     loop_start = time.perf_counter()
-    # The cyclic garbage collector would pause random control steps (the loop makes no cycles).
+    # The cyclic garbage collector would pause random control steps (the loop makes no cycles). Off for the run;
+    # what exists now is frozen rather than collected (a collection of the solvers' objects takes ~0.1 s).
     gc_was_enabled = gc.isenabled()
-    gc.collect()
     gc.disable()
+    gc.freeze()
     with _stop_signals_interrupt():
         try:
             _steps(log, last, tracker, target, max_duration, on_step, realtime, sink)
@@ -162,6 +163,7 @@ def run_loop(
             raise LoopFailed(log.failure, log, isinstance(exc, KeyboardInterrupt)) from exc
         finally:
             log.counters = target.counters()
+            gc.unfreeze()
             if gc_was_enabled:
                 gc.enable()
 

@@ -201,3 +201,22 @@ def test_integrate_pose_is_the_flow_of_a_constant_twist(twist):
         c, s = math.cos(fine[2]), math.sin(fine[2])
         fine = fine + 1e-4 * np.array([c * twist[0] - s * twist[1], s * twist[0] + c * twist[1], twist[2]])
     np.testing.assert_allclose(once, fine, atol=1e-4)
+
+
+@pytest.mark.parametrize("n", [2, 3, 4, 6])
+def test_fit_twist_is_the_least_squares_fit_of_the_wheel_equations(n):
+    """The closed form through the normal equations is the least-squares twist of `wheel_equations` and its
+    largest residual, for wheels whose states no rigid motion explains (slip) too."""
+    rng = np.random.default_rng(20 + n)
+    for _ in range(50):
+        kin = random_wheels(rng, n)
+        beta, rates, drive = rng.uniform(-4, 4, n), rng.normal(size=n), rng.normal(size=n)
+        M = kin.wheel_equations(beta)
+        rhs = np.concatenate([drive - kin.d * rates, np.zeros(n)])
+        expected = np.linalg.lstsq(M, rhs, rcond=None)[0]
+        twist, slip = kin.fit_twist(beta, rates, drive)
+        np.testing.assert_allclose(twist, expected, rtol=1e-9, atol=1e-11)
+        assert slip == pytest.approx(float(np.abs(M @ expected - rhs).max()), rel=1e-9, abs=1e-11)
+        twist_l, slip_l = kin.fit_twist(list(beta), list(rates), list(drive))  # any sequence of numbers
+        np.testing.assert_array_equal(twist_l, twist)
+        assert slip_l == slip
