@@ -31,23 +31,32 @@ RUN_FOLDER_FILES = (SUMMARY_FILE, LOG_FILE, ROBOT_COPY)
 NAME_PART = 64  # characters of each name in a run folder's name
 
 
-def _cell(v) -> str:
-    if v is None:
-        return ""
-    v = float(v)
-    return "" if not math.isfinite(v) else repr(round(v, 9))
+# A formatted number's trailing zeros (and its point, when nothing follows it but zeros): 0.500000000 -> 0.5,
+# 2.000000000 -> 2.0; and what "%f" makes of a number that is not finite (an empty cell).
+_TRAILING_ZEROS = re.compile(r"(\.[0-9]*?[0-9])0+(?=,|\r|$)")
+_NOT_FINITE = re.compile(r"-?(?:nan|inf)(?=,|\r|$)")
 
 
-def log_row(r: StepRow, e_p: float, e_theta: float, truth: bool) -> list[str]:
-    """The cells of one step's row of log.csv (log_schema.log_columns)."""
-    i = r.info
-    icr = r.icr_world
-    return ([_cell(r.t), i.state.value, *map(_cell, i.chi[:3]), *map(_cell, i.ref_pose), _cell(i.chi[4]),
-             _cell(i.chi[5]), *map(_cell, i.u), *map(_cell, r.cmd.beta), *map(_cell, r.cmd.steer_rate),
-             *map(_cell, r.cmd.drive_velocity), _cell(r.step_ms), _cell(i.solve_ms), _cell(i.kappa),
-             _cell(None if icr is None else icr[0]), _cell(None if icr is None else icr[1]), _cell(r.slip),
-             _cell(i.slack), _cell(i.stg_ms), _cell(i.linearise_ms), _cell(e_p), _cell(e_theta)]
-            + ([*map(_cell, r.true_pose)] if truth else []))
+def _tidy(text: str) -> str:
+    return _NOT_FINITE.sub("", _TRAILING_ZEROS.sub(r"\1", text))
+
+
+def _row_values(r: StepRow, e_p: float, e_theta: float, truth: bool) -> tuple:
+    """A step's row of log.csv as the numbers of its cells (the state's name second; NaN: an empty cell)."""
+    i, nan = r.info, math.nan
+    chi = i.chi.tolist()
+    icr = (nan, nan) if r.icr_world is None else r.icr_world.tolist()
+    return (r.t, i.state.value, *chi[:3], *i.ref_pose.tolist(), chi[4], chi[5], *i.u.tolist(), *r.cmd.beta.tolist(),
+            *r.cmd.steer_rate.tolist(), *r.cmd.drive_velocity.tolist(), r.step_ms, i.solve_ms, i.kappa, *icr,
+            r.slip, i.slack, i.stg_ms, i.linearise_ms, e_p, e_theta,
+            *(r.true_pose.tolist() if truth else ()))
+
+
+def _row_format(n: int, truth: bool) -> str:
+    """The "%" format of a row of log.csv of an n-wheeled robot: every number with 9 decimals (tidied when the
+    rows are written: `_tidy`), the state's name as it is."""
+    cells = len(log_columns(n, true_pose=truth))
+    return ",".join(["%.9f", "%s"] + ["%.9f"] * (cells - 2)) + "\r\n"
 
 
 class LogWriter:
@@ -62,6 +71,8 @@ class LogWriter:
         self._pending = 0  # rows in the buffer
         self._size = 0  # bytes on disk, whole rows only
         self._truth: bool | None = None  # the true pose's columns (known from the first row)
+        self._format = ""  # of a row (_row_format)
+        self._header = 0  # characters of the buffer that are the header, not rows
         self._flushed_at = time.monotonic()
         self.rows = 0
         self.error: str | None = None
@@ -70,7 +81,10 @@ class LogWriter:
         if self._truth is None:
             self._truth = row.true_pose is not None
             self._csv.writerow(log_columns(self.n, true_pose=self._truth))
-        self._csv.writerow(log_row(row, e_p, e_theta, self._truth))
+            self._format = _row_format(self.n, self._truth)
+            self._header = self._buffer.tell()  # the rows after it are tidied when written
+        # One "%" operation a row; the numbers are tidied a second's worth at a time (flush), in one pass.
+        self._buffer.write(self._format % _row_values(row, e_p, e_theta, self._truth))
         self._pending += 1
         if time.monotonic() - self._flushed_at >= FLUSH_INTERVAL:
             self.flush()
@@ -79,7 +93,8 @@ class LogWriter:
         """Write the buffered rows; raises LogWriteFailed (the file cut back to its last whole row)."""
         if self.error is not None:
             raise LogWriteFailed(self.error)
-        data = memoryview(self._buffer.getvalue().encode("utf-8"))
+        text = self._buffer.getvalue()
+        data = memoryview((text[:self._header] + _tidy(text[self._header:])).encode("utf-8"))
         try:
             while data:
                 data = data[self._file.write(data):]
@@ -95,6 +110,7 @@ class LogWriter:
         self._pending = 0
         self._buffer.seek(0)
         self._buffer.truncate()
+        self._header = 0
         self._flushed_at = time.monotonic()
 
     def close(self) -> None:

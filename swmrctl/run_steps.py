@@ -10,7 +10,6 @@ from array import array
 import numpy as np
 
 from .interfaces import State
-from .kinematics import wrap_angle
 
 FLIP_THRESHOLD = 0.5  # rad in one step
 
@@ -29,7 +28,11 @@ COLUMNS = ("t", "state", "violated", "flips", "failures", "fallbacks", "step_ms"
 
 def pose_errors(pose, ref_pose) -> tuple[float, float]:
     """The position and heading error of `pose` against `ref_pose` (paper Table II's e_p, e_theta)."""
-    return float(np.hypot(*(pose[:2] - ref_pose[:2]))), abs(float(wrap_angle(pose[2] - ref_pose[2])))
+    x, y, theta = pose[0], pose[1], pose[2]
+    dtheta = float(theta) - float(ref_pose[2])
+    # wrap_angle's arithmetic on one float (the same operations, without an array)
+    return float(np.hypot(float(x) - float(ref_pose[0]), float(y) - float(ref_pose[1]))), \
+        abs(math.pi - (math.pi - dtheta) % (2.0 * math.pi))
 
 
 class StepRecord:
@@ -38,7 +41,8 @@ class StepRecord:
     def __init__(self, period: float):
         self.period = period
         self.columns = {name: array("d") for name in COLUMNS}
-        self._last_end: np.ndarray | None = None  # where the previous command told the wheels to be
+        self._appenders = [column.append for column in self.columns.values()]
+        self._last_end: list[float] | None = None  # where the previous command told the wheels to be
 
     def __len__(self) -> int:
         return len(self.columns["t"])
@@ -46,21 +50,25 @@ class StepRecord:
     def add(self, row, violated: bool, failures: int, fallbacks: int) -> tuple[float, float]:
         """Take one step (a swmrctl.run.StepRow); returns its (e_p, e_theta), which log.csv has too."""
         info, raw = row.info, row.raw
-        end = raw.beta + self.period * raw.steer_rate
-        flips = 0 if self._last_end is None else int(np.sum(np.abs(end - self._last_end) > FLIP_THRESHOLD))
+        period, rates = self.period, raw.steer_rate.tolist()  # a handful of numbers: plain floats, no ufuncs
+        end = [b + period * w for b, w in zip(raw.beta.tolist(), rates)]
+        last = self._last_end
+        flips = 0 if last is None else sum(abs(e - l) > FLIP_THRESHOLD for e, l in zip(end, last))
         self._last_end = end
-        e_p, e_theta = pose_errors(info.chi, info.ref_pose)
+        chi = info.chi.tolist()
+        ref = info.ref_pose.tolist()
+        e_p, e_theta = pose_errors(chi, ref)
         truth = row.true_pose
-        e_true = (math.nan, math.nan) if truth is None else pose_errors(truth, info.ref_pose)
-        truth = (math.nan,) * 3 if truth is None else truth
+        e_true = (math.nan, math.nan) if truth is None else pose_errors(truth.tolist(), ref)
+        truth = (math.nan,) * 3 if truth is None else truth.tolist()
         values = (
             row.t, _CODE[info.state], float(violated), flips, failures, fallbacks, row.step_ms, row.slip,
-            float(np.max(np.abs(raw.drive_velocity))), float(np.max(np.abs(raw.steer_rate))), abs(float(info.u[0])),
-            *info.chi[:3], *truth, e_p, e_theta, *e_true, float(np.min(np.abs(info.joint_speed))), info.slack,
-            info.stg_ms, info.linearise_ms, info.solve_ms,
+            max(map(abs, raw.drive_velocity.tolist())), max(map(abs, rates)), abs(float(info.u[0])),
+            *chi[:3], *truth, e_p, e_theta, *e_true, min(map(abs, np.asarray(info.joint_speed).tolist())),
+            info.slack, info.stg_ms, info.linearise_ms, info.solve_ms,
         )
-        for column, value in zip(self.columns.values(), values):
-            column.append(float(value))
+        for column, value in zip(self._appenders, values):
+            column(value)
         return e_p, e_theta
 
     def truncate(self, steps: int) -> None:
