@@ -155,6 +155,25 @@ def test_closest_after_end_fires_when_the_rest_error_grows_after_the_end():
     assert decision is None and kept == off_goal_after_end(pytest.approx(0.05))
 
 
+def test_a_stop_at_speed_decelerates_no_faster_than_the_bound():
+    """Issue 16: the MPO-700 on a quarter turn stopped by nearest_rest at 0.53 m/s with k_stop = 1/s, asking
+    a = -0.53 m/s² of its 0.5 m/s² bound for 5 steps (clamped). Every rule's K is bounded by the deceleration."""
+    fast = forward(0.6)  # straight on: every joint (and wheel 1, v_1S) at 0.6 m/s
+    bound = PLANNER.deceleration / 0.6
+    assert bound < CTL.k_stop
+    decision, _ = decide(OVERRUN_AT, behind(1.0), fast)
+    assert decision.rule == OVERRUN and decision.gain == pytest.approx(bound)
+    # the rest pose is predicted with that K: travel(0.6, K) ahead, 1 mm short of the final pose here
+    pose = behind(travel(0.6, bound) + 0.001)
+    decision, kept = decide(END - 1.0, pose, fast, rest_error=on_goal_since(0.0))
+    assert decision.rule == NEAREST_REST and decision.gain == pytest.approx(bound)
+    assert kept == on_goal_since(0.0)
+    # K's rest from where k_stop's would land: 0.13 m beyond
+    assert rule(END - 1.0, behind(travel(0.6)), fast, rest_error=on_goal_since(0.0)) is None
+    assert decision.gain * 0.6 <= PLANNER.deceleration + 1e-12
+    assert PLANNER.turn_back_gain(pose, fast) == pytest.approx(bound)
+
+
 def test_every_rule_has_a_name_of_its_own():
     assert len(set(STOP_RULES)) == len(STOP_RULES) == 5
 

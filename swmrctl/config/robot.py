@@ -119,6 +119,9 @@ class ControlConfig(Section):
     icr_tolerance: In(Range(1e-6, 0.5, "rad")) = 0.015  # rad: the wheels admit an ICR when each is this close (mod pi) to
     # the angle its axis has through the least-squares one (a few deviations of steering encoder noise, 2e-3 rad)
     dls_damping: In(Range(1e-6, 1.0, "m/s")) = 0.01  # m/s: damping of the singularity-robust inverse of H (acts below ~this v_1S)
+    # A run that ends farther than this from the reference's final pose has not tracked it (exit status 1).
+    goal_distance: In(positive(10.0, "m")) = 0.05  # m
+    goal_angle: In(positive(math.pi, "rad")) = 0.05  # rad
 
 
 class NmpcConfig(Section):

@@ -90,7 +90,7 @@ class StopPlanner:
         approach: what the previous step returned (None: not yet predicted).
         """
         ctl = self.control
-        k_stop = ctl.k_stop
+        k_stop = self.bounded_k_stop(twist)
         if tau >= self.duration + ctl.overrun:
             return StopDecision(OVERRUN, k_stop), approach
         if tau < self.duration - ctl.stop_lead:
@@ -139,12 +139,13 @@ class StopPlanner:
         return integrate_pose(pose, twist, self._tail(twist) / gain)
 
     def landing(self, pose: np.ndarray, twist: np.ndarray, k_min: float) -> tuple[float, np.ndarray]:
-        """(K, rest pose): the gain K in [k_min, K_max] (_k_max) whose stop rests with the least landing error;
-        k_min when Stopping would end at once."""
+        """(K, rest pose): the gain K in [k_min, K_max] (_k_max; k_min itself no more than K_max) whose stop rests
+        with the least landing error; k_min when Stopping would end at once."""
+        k_max = self._k_max(twist)
+        k_min = min(k_min, k_max)  # never beyond the deceleration bound
         tail = self._tail(twist)
         if tail <= 0.0:  # slower than stop_speed: Stopping would end at once, the base rests here
             return k_min, np.array(pose, dtype=float)
-        k_max = max(k_min, self._k_max(twist))
         return landing_gain(pose, twist, self.final_pose, k_min, k_max, self._heading_weight(), tail)
 
     def landing_error(self, rest: np.ndarray) -> float:
@@ -169,6 +170,12 @@ class StopPlanner:
         which a larger K would turn round (it did: K = 157 1/s, 45 m/s^2, near rest)."""
         return self.safe_gain(twist, self.control.rate_hz)
 
+    def bounded_k_stop(self, twist: np.ndarray) -> float:
+        """k_stop, or less when its open-loop stop from `twist` would decelerate a wheel's drive (and v_1S: the input
+        a = -K v_1S) faster than `deceleration`: at 0.53 m/s the default k_stop = 1/s asked the MPO-700 for
+        a = -0.53 m/s² against its 0.5 m/s² bound."""
+        return min(self.control.k_stop, self._k_max(twist))
+
     def on_goal(self, rest: np.ndarray) -> bool:
         """A rest pose within stop_distance and stop_angle of the final pose."""
         ctl, final = self.control, self.final_pose
@@ -176,7 +183,8 @@ class StopPlanner:
                 and abs(wrap_angle(rest[2] - final[2])) <= ctl.stop_angle)
 
     def turn_back_gain(self, pose: np.ndarray, twist: np.ndarray) -> float | None:
-        """The gain K >= k_stop whose open-loop stop lands nearest the final pose, if it lands on the goal.
+        """The gain K >= k_stop (as bounded by `bounded_k_stop`) whose open-loop stop lands nearest the final pose,
+        if it lands on the goal.
 
         Asked when Algorithm 1's state trajectory reverses wheel 1 within the horizon: near the end
         of a reference that the base does not follow exactly, its feedback asks the base to turn back
@@ -189,7 +197,7 @@ class StopPlanner:
         stop_distance and stop_angle (Moving goes on).
         """
         final = self.final_pose
-        k_min = self.control.k_stop
+        k_min = self.bounded_k_stop(twist)
         reach = math.hypot(twist[0], twist[1]) / k_min  # the longest stop: the arc is no longer than this
         if math.hypot(pose[0] - final[0], pose[1] - final[1]) > reach + self.control.stop_distance:
             return None  # far from the final pose: no search on every step of a long turn-back
