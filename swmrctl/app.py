@@ -198,7 +198,11 @@ def run_into(folder: RunFolder, scenario: Scenario, target: Target, solver: str,
     samples = getattr(scenario.trajectory.path, "file", None)  # held resolved: where build_reference read it
     if samples is not None:
         inputs[Path(samples).name] = Path(samples)
-    sink = folder.start(inputs, scenario.robot.n)
+    from functools import partial
+
+    from .run import icr_world
+
+    sink = folder.start(inputs, scenario.robot.n, icr=partial(icr_world, scenario.tracker))
     try:
         log, summary = execute(scenario, target, solver, target_name, progress, sink=sink, keep_rows=keep_rows)
     except LoopFailed as exc:

@@ -161,6 +161,15 @@ class WheelKinematics:
         residual = float(sv[2]) if sv.size >= 3 else 0.0
         return vt[2], residual
 
+    def icr_twists(self, betas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """icr_twist of each row of `betas` (k, n), in one batch: (k, 3) twists and (k,) residuals."""
+        betas = np.asarray(betas, dtype=float)
+        c, s = np.cos(betas), np.sin(betas)
+        A = np.stack([-s, c, self.b * c + self.a * s], axis=-1)  # (k, n, 3): lateral_matrix of each row
+        _, sv, vt = np.linalg.svd(A, full_matrices=True)
+        residual = sv[:, 2] if sv.shape[1] >= 3 else np.zeros(len(betas))
+        return vt[:, 2, :], residual
+
     def has_icr(self, beta: np.ndarray, tolerance: float) -> bool:
         """Whether the wheel axes meet in one point (or are parallel), up to `tolerance` on the residual."""
         _, residual = self.icr_twist(beta)

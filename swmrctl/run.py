@@ -31,7 +31,6 @@ class StepRow:
     raw: WheelCommand  # what the controller asked for
     step_ms: float
     slip: float
-    icr_world: np.ndarray | None
     true_pose: np.ndarray | None = None  # (x, y, theta) of the base, when the target knows it
 
 
@@ -119,16 +118,22 @@ def clamp_command(cmd: WheelCommand, u: np.ndarray, bounds: Bounds) -> tuple[Whe
     return WheelCommand(cmd.beta.copy(), rates, drives), bool(violated)
 
 
-def _icr_world(tracker: Tracker, info: StepInfo, beta: np.ndarray) -> np.ndarray | None:
-    if info.state == State.NOICR:
-        return None
-    twist, residual = tracker.kinematics.icr_twist(beta)
-    point = tracker.kinematics.icr_point(twist)
-    if point is None or residual > tracker.c.icr_tolerance:
-        return None
-    x, y, th = info.chi[:3]
-    c, s = math.cos(th), math.sin(th)
-    return np.array([x + c * point[0] - s * point[1], y + s * point[0] + c * point[1]])
+def icr_world(tracker: Tracker, rows: list[StepRow]) -> np.ndarray:
+    """(len(rows), 2): where each step's commanded wheels put the ICR in the world (seen from the step's pose
+    estimate); NaN where they admit none (or NoICR), or it is at infinity. The steps in one batch: the log's
+    diagnostic, not the controller's (a second's worth of steps at a time, swmrctl.run_folder.LogWriter)."""
+    beta = np.array([r.cmd.beta for r in rows])
+    chi = np.array([r.info.chi[:3] for r in rows])
+    twist, residual = tracker.kinematics.icr_twists(beta)
+    vx, vy, w = twist[:, 0], twist[:, 1], twist[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        px, py = -vy / w, vx / w  # the ICR in the body frame (as WheelKinematics.icr_point)
+    finite = np.abs(w) > 1e-9 * np.maximum(1.0, np.hypot(vx, vy))
+    admitted = (residual <= tracker.c.icr_tolerance) & np.array([r.info.state != State.NOICR for r in rows])
+    c, s = np.cos(chi[:, 2]), np.sin(chi[:, 2])
+    world = np.column_stack([chi[:, 0] + c * px - s * py, chi[:, 1] + s * px + c * py])
+    world[~(finite & admitted)] = np.nan
+    return world
 
 
 def run_loop(
@@ -189,8 +194,7 @@ def _steps(log: RunLog, last: _LastMeasured, tracker: Tracker, target: Target, m
         cmd, violated = clamp_command(raw, info.u, bounds)
         t1 = time.perf_counter()
         target.command(cmd)
-        row = StepRow(meas.t, info, cmd, raw, (t1 - t0) * 1e3, getattr(target, "slip", float("nan")),
-                      _icr_world(tracker, info, cmd.beta), truth)
+        row = StepRow(meas.t, info, cmd, raw, (t1 - t0) * 1e3, getattr(target, "slip", float("nan")), truth)
         errors = log.add(row, violated, tracker.nmpc_failures - failures, tracker.fallback_steps - fallbacks)
         if sink is not None:
             sink.write(row, *errors)

@@ -19,12 +19,16 @@ import shutil
 import tempfile
 import time
 from pathlib import Path
+from typing import Callable
+
+import numpy as np
 
 from .errors import BadInput, RunFailed
 from .log_schema import LOG_FILE, SUMMARY_FILE, log_columns
 from .run import LogWriteFailed, StepRow
 
 FLUSH_INTERVAL = 1.0  # s between writes of log.csv
+FORMAT_BATCH = 64  # steps formatted together (their ICRs in one batch), as the run goes
 ROBOT_COPY, TRAJECTORY_COPY = "robot.yaml", "trajectory.yaml"
 # What makes a folder a run folder (one that --force may replace): every run folder has its input copies.
 RUN_FOLDER_FILES = (SUMMARY_FILE, LOG_FILE, ROBOT_COPY)
@@ -41,11 +45,10 @@ def _tidy(text: str) -> str:
     return _NOT_FINITE.sub("", _TRAILING_ZEROS.sub(r"\1", text))
 
 
-def _row_values(r: StepRow, e_p: float, e_theta: float, truth: bool) -> tuple:
+def _row_values(r: StepRow, e_p: float, e_theta: float, truth: bool, icr: tuple[float, float]) -> tuple:
     """A step's row of log.csv as the numbers of its cells (the state's name second; NaN: an empty cell)."""
-    i, nan = r.info, math.nan
+    i = r.info
     chi = i.chi.tolist()
-    icr = (nan, nan) if r.icr_world is None else r.icr_world.tolist()
     return (r.t, i.state.value, *chi[:3], *i.ref_pose.tolist(), chi[4], chi[5], *i.u.tolist(), *r.cmd.beta.tolist(),
             *r.cmd.steer_rate.tolist(), *r.cmd.drive_velocity.tolist(), r.step_ms, i.solve_ms, i.kappa, *icr,
             r.slip, i.slack, i.stg_ms, i.linearise_ms, e_p, e_theta,
@@ -61,10 +64,12 @@ def _row_format(n: int, truth: bool) -> str:
 
 class LogWriter:
     """log.csv of an n-wheeled robot, row by row (swmrctl.run.LogSink). `rows`: the rows on disk; `error`: why
-    a write failed (None: none did)."""
+    a write failed (None: none did). `icr`: the ICR in the world of each of a list of steps, NaN where there is
+    none (swmrctl.run.icr_world), asked for a second's worth of steps at a time; None: the ICR columns empty."""
 
-    def __init__(self, path: Path, n: int):
-        self.path, self.n = path, n
+    def __init__(self, path: Path, n: int, icr: Callable[[list[StepRow]], np.ndarray] | None = None):
+        self.path, self.n, self.icr = path, n, icr
+        self._steps: list[tuple[StepRow, float, float]] = []  # the rows not yet formatted (flush)
         self._file = open(path, "wb", buffering=0)  # unbuffered: every write, and every error, is this class's
         self._buffer = io.StringIO()
         self._csv = csv.writer(self._buffer)
@@ -83,9 +88,10 @@ class LogWriter:
             self._csv.writerow(log_columns(self.n, true_pose=self._truth))
             self._format = _row_format(self.n, self._truth)
             self._header = self._buffer.tell()  # the rows after it are tidied when written
-        # One "%" operation a row; the numbers are tidied a second's worth at a time (flush), in one pass.
-        self._buffer.write(self._format % _row_values(row, e_p, e_theta, self._truth))
+        self._steps.append((row, e_p, e_theta))
         self._pending += 1
+        if len(self._steps) >= FORMAT_BATCH:
+            self._format_steps()
         if time.monotonic() - self._flushed_at >= FLUSH_INTERVAL:
             self.flush()
 
@@ -93,6 +99,7 @@ class LogWriter:
         """Write the buffered rows; raises LogWriteFailed (the file cut back to its last whole row)."""
         if self.error is not None:
             raise LogWriteFailed(self.error)
+        self._format_steps()
         text = self._buffer.getvalue()
         data = memoryview((text[:self._header] + _tidy(text[self._header:])).encode("utf-8"))
         try:
@@ -112,6 +119,18 @@ class LogWriter:
         self._buffer.truncate()
         self._header = 0
         self._flushed_at = time.monotonic()
+
+    def _format_steps(self) -> None:
+        """The rows of the steps written since the last flush, into the buffer: their ICRs in one batch, one "%"
+        operation a row; the numbers are tidied when the buffer is written (flush), in one pass."""
+        steps, self._steps = self._steps, []
+        if not steps:
+            return
+        nan = (math.nan, math.nan)
+        icrs = [nan] * len(steps) if self.icr is None else self.icr([row for row, _, _ in steps]).tolist()
+        fmt, truth, write = self._format, self._truth, self._buffer.write
+        for (row, e_p, e_theta), icr in zip(steps, icrs):
+            write(fmt % _row_values(row, e_p, e_theta, truth, icr))
 
     def close(self) -> None:
         """Write what is buffered and close; never raises (see `rows` and `error`)."""
@@ -168,15 +187,17 @@ class RunFolder:
             self.abandon()
             raise BadInput(f"{what} cannot be written: {exc.strerror or exc}") from None
 
-    def start(self, inputs: dict[str, Path], n: int) -> LogWriter:
-        """Empty the folder (`replace`), copy the inputs (name in the folder -> file) and open the log."""
+    def start(self, inputs: dict[str, Path], n: int,
+              icr: Callable[[list[StepRow]], np.ndarray] | None = None) -> LogWriter:
+        """Empty the folder (`replace`), copy the inputs (name in the folder -> file) and open the log (`icr`: as
+        LogWriter's)."""
         try:
             if self.replace and any(self.path.iterdir()):
                 shutil.rmtree(self.path)
                 self.path.mkdir()
             for name, src in inputs.items():
                 shutil.copyfile(src, self.path / name)
-            self.log = LogWriter(self.path / LOG_FILE, n)
+            self.log = LogWriter(self.path / LOG_FILE, n, icr)
         except OSError as exc:
             raise BadInput(f"{self.what} could not be prepared: {exc}; nothing was commanded") from None
         return self.log

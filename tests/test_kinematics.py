@@ -220,3 +220,16 @@ def test_fit_twist_is_the_least_squares_fit_of_the_wheel_equations(n):
         twist_l, slip_l = kin.fit_twist(list(beta), list(rates), list(drive))  # any sequence of numbers
         np.testing.assert_array_equal(twist_l, twist)
         assert slip_l == slip
+
+
+@pytest.mark.parametrize("n", [2, 3, 4, 6])
+def test_icr_twists_of_a_batch_are_each_rows_icr_twist(n):
+    rng = np.random.default_rng(30 + n)
+    kin = random_wheels(rng, n)
+    betas = rng.uniform(-4, 4, (20, n))
+    betas[0] = steering_for(kin, np.array([0.3, 0.1, 0.4]))  # one with an ICR (residual 0)
+    twists, residuals = kin.icr_twists(betas)
+    for beta, twist, residual in zip(betas, twists, residuals):
+        one, res = kin.icr_twist(beta)
+        np.testing.assert_array_equal(twist, one)
+        assert residual == res

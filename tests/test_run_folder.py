@@ -9,6 +9,7 @@ import os
 import signal
 import time
 
+import numpy as np
 import pytest
 import yaml
 
@@ -387,3 +388,22 @@ def test_an_interrupt_stops_a_comparison_not_just_its_run(tmp_path, monkeypatch)
     assert result.exit_code == 1 and "interrupted; the robot was brought to rest" in result.output, result.output
     assert summary_of(out / "clarabel-rti")["result"]["completed"] is False
     assert not (out / "daqp-rti").exists() and not (out / "comparison.md").exists()
+
+
+def test_the_logged_icr_is_where_the_commanded_wheels_axes_meet(tmp_path):
+    """log.csv's icr_x, icr_y (computed a second's worth of steps at a time): on circle-tangent, whose centre
+    is the reference's ICR, they are the centre in Moving, within the tracking error; empty in NoICR."""
+    out = tmp_path / "run"
+    assert invoke("track", "--quiet", "--trajectory", "circle-tangent", "--out", str(out)).exit_code == 0
+    states, columns = read_log(out / "log.csv", 4)
+    moving = states == "Moving"
+    ref_x, ref_y, ref_theta = (columns[k][moving] for k in ("x_ref", "y_ref", "theta_ref"))
+    # the centre of the reference's circle, from three of its poses
+    (x1, y1), (x2, y2), (x3, y3) = [(ref_x[i], ref_y[i]) for i in (0, len(ref_x) // 3, 2 * len(ref_x) // 3)]
+    d = 2 * (x1 * (y2 - y3) + x2 * (y3 - y1) + x3 * (y1 - y2))
+    cx = ((x1**2 + y1**2) * (y2 - y3) + (x2**2 + y2**2) * (y3 - y1) + (x3**2 + y3**2) * (y1 - y2)) / d
+    cy = ((x1**2 + y1**2) * (x3 - x2) + (x2**2 + y2**2) * (x1 - x3) + (x3**2 + y3**2) * (x2 - x1)) / d
+    distance = np.hypot(columns["icr_x"][moving] - cx, columns["icr_y"][moving] - cy)
+    assert np.isfinite(distance).all()
+    assert np.percentile(distance, 90) < 0.02, np.percentile(distance, [50, 90, 100])
+    assert np.isnan(columns["icr_x"][states == "NoICR"]).all()

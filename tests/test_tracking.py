@@ -135,7 +135,7 @@ def test_the_summary_of_a_run_that_never_reached_moving_names_no_stop_rule(noicr
     for k in range(3):
         meas = Measurement(k * tracker.period, scenario.start_pose, np.array([0.3, -0.5, 1.0, 0.2]))
         cmd, info = tracker.step(meas)
-        log.add(StepRow(meas.t, info, cmd, cmd, 0.0, 0.0, None), violated=False)
+        log.add(StepRow(meas.t, info, cmd, cmd, 0.0, 0.0), violated=False)
     summary = summarize(log, tracker, {})
     assert summary["fsm_states"] == ["NoICR"] and summary["moving_ended_by"] is None
 
