@@ -11,7 +11,7 @@ forward   fit_twist: the body twist that best fits the wheels' steering angles, 
           velocities (least squares, as odometry does), and the slip that no rigid motion explains;
 inverse   joint_velocities / joint_speeds / drive_velocities: what each wheel does under a body twist;
           twist_from_reduced and v1s: between a twist and the reduced state (beta_1, v_1S, omega);
-ICR       lateral_matrix, icr_twist, icr_twist_toward, misalignment, has_icr, icr_on_joint, curvature,
+ICR       lateral_matrix, icr_twist(s), icr_twist_toward, misalignment(s), has_icr, icr_on_joint, curvature,
           icr_point.
 """
 
@@ -193,6 +193,28 @@ class WheelKinematics:
             return 0.0
         across = np.abs(joint[:, 1] * np.cos(beta) - joint[:, 0] * np.sin(beta))
         return float(np.max(np.arcsin(np.minimum(across[moving] / speed[moving], 1.0))))
+
+    def icr_twists(self, betas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """icr_twist of each row of `betas` (k, n), in one batch: (k, 3) twists and the (k, 3) singular values
+        of each row's lateral_matrix, largest first, zeros where n < 3 (the last column: icr_twist's residual)."""
+        betas = np.asarray(betas, dtype=float)
+        c, s = np.cos(betas), np.sin(betas)
+        A = np.stack([-s, c, self.b * c + self.a * s], axis=-1)  # (k, n, 3): lateral_matrix of each row
+        _, sv, vt = np.linalg.svd(A, full_matrices=True)
+        sv = np.concatenate([sv, np.zeros((len(betas), 3 - sv.shape[1]))], axis=1)
+        return vt[:, 2, :], sv
+
+    def misalignments(self, betas: np.ndarray, twists: np.ndarray) -> np.ndarray:
+        """misalignment of each row of `betas` (k, n) under the matching row of `twists` (k, 3), in one batch."""
+        betas, twists = np.asarray(betas, dtype=float), np.asarray(twists, dtype=float)
+        jx = twists[:, :1] - twists[:, 2:] * self.a  # (k, n): joint_velocities of each row
+        jy = twists[:, 1:2] + twists[:, 2:] * self.b
+        speed = np.hypot(jx, jy)
+        moving = speed > self.ON_JOINT * np.maximum(speed.max(axis=1, keepdims=True), 1e-12)
+        across = np.abs(jy * np.cos(betas) - jx * np.sin(betas))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            angle = np.arcsin(np.minimum(across / speed, 1.0))
+        return np.where(moving, angle, 0.0).max(axis=1)
 
     def has_icr(self, beta: np.ndarray, tolerance: float) -> bool:
         """Whether the wheel axes meet in one point (or are parallel): every wheel within `tolerance` rad

@@ -257,3 +257,30 @@ def test_fit_twist_is_the_least_squares_fit_of_the_wheel_equations(n):
         twist_l, slip_l = kin.fit_twist(list(beta), list(rates), list(drive))  # any sequence of numbers
         np.testing.assert_array_equal(twist_l, twist)
         assert slip_l == slip
+
+
+@pytest.mark.parametrize("n", [2, 3, 4, 6])
+def test_icr_twists_of_a_batch_are_each_rows_icr_twist(n):
+    rng = np.random.default_rng(30 + n)
+    kin = random_wheels(rng, n)
+    betas = rng.uniform(-4, 4, (20, n))
+    betas[0] = steering_for(kin, np.array([0.3, 0.1, 0.4]))  # one with an ICR (residual 0)
+    twists, singular = kin.icr_twists(betas)
+    for beta, twist, residual in zip(betas, twists, singular[:, 2]):
+        one, res = kin.icr_twist(beta)
+        np.testing.assert_array_equal(twist, one)
+        assert residual == res
+
+
+@pytest.mark.parametrize("n", [2, 3, 4, 6])
+def test_misalignments_of_a_batch_are_each_rows_misalignment(n):
+    rng = np.random.default_rng(40 + n)
+    kin = random_wheels(rng, n)
+    betas = rng.uniform(-4, 4, (20, n))
+    twists = rng.normal(size=(20, 3))
+    betas[0] = steering_for(kin, twists[0])  # aligned: 0
+    twists[1] = [-kin.a[0], kin.b[0], 1.0]  # about wheel 1's joint: that wheel fits any angle
+    batch = kin.misalignments(betas, twists)
+    for beta, twist, angle in zip(betas, twists, batch):
+        assert angle == pytest.approx(kin.misalignment(beta, twist), abs=1e-12)
+    assert batch[0] < 1e-9

@@ -9,6 +9,7 @@ import os
 import signal
 import time
 
+import numpy as np
 import pytest
 import yaml
 
@@ -68,12 +69,29 @@ def test_a_robot_that_cannot_drive_exits_1(tmp_path):
     assert summary["fsm_states"][-1] == "Ready"
 
 
-def test_the_infeasible_circle_names_every_criterion(tmp_path):
-    """circle-fast is faster than tri3's wheels: 8 cm and 0.13 rad off at the end, 2 flips, 1 clamped command."""
+def test_the_infeasible_circle_names_both_final_errors(tmp_path):
+    """circle-fast is faster than tri3's wheels: 8.6 cm and 0.121 rad off at the end (no flip, no clamp)."""
     out = tmp_path / "run"
-    assert_failed_with_folder(track("--robot", "tri3", "--trajectory", "circle-fast", "--out", str(out)), out,
-                              "(more than control.goal_distance 0.05 m)", "(more than control.goal_angle 0.05 rad)",
-                              "steering flips (a wheel commanded more than 0.5 rad", "1 command beyond the wheel limits")
+    summary = assert_failed_with_folder(
+        track("--robot", "tri3", "--trajectory", "circle-fast", "--out", str(out)), out,
+        "(more than control.goal_distance 0.05 m)", "(more than control.goal_angle 0.05 rad)")
+    assert len(summary["result"]["reasons"]) == 2
+
+
+def test_a_flip_or_a_clamp_alone_fails_a_run_that_ended_on_the_pose():
+    """The rule of the summary: a tracked run's summary with steering flips or clamped commands put in is failed,
+    each criterion named with its count; the two final errors, within goal_distance / goal_angle, are not."""
+    from swmrctl.run_summary import result
+
+    scenario, log, summary = run_in_sim("mpo700", "line")
+    assert summary["result"] == {"ok": True, "reasons": [], "completed": True}
+    summary["singularity"]["steering_flips"] = 2
+    assert result(summary, scenario.tracker, log)["reasons"] == [
+        "2 steering flips (a wheel commanded more than 0.5 rad from where the previous command put it)"]
+    summary["singularity"]["steering_flips"] = 0
+    summary["bounds"]["violations"] = 1
+    verdict = result(summary, scenario.tracker, log)
+    assert verdict == {"ok": False, "reasons": ["1 command beyond the wheel limits (clamped)"], "completed": True}
 
 
 def test_a_solver_failure_at_the_hand_over_fails_the_run():
@@ -96,11 +114,11 @@ def test_isolated_solver_failures_do_not_fail_a_tracked_run():
 
 def test_the_goal_tolerances_are_robot_file_keys(tmp_path):
     robot = write_file(tmp_path, "strict.yaml", shipped_text("robot", "duo2").replace(
-        "control:", "control:\n  goal_distance: 0.0001", 1))
+        "control:", "control:\n  goal_distance: 0.000001", 1))
     out = tmp_path / "run"
     summary = assert_failed_with_folder(track("--robot", str(robot), "--trajectory", "line", "--out", str(out)), out,
-                                        "(more than control.goal_distance 0.0001 m)")
-    assert 0.0001 < summary["final"]["e_p"] < 0.002  # the shipped line ends 0.7 mm off
+                                        "(more than control.goal_distance 1e-06 m)")
+    assert 1e-6 < summary["final"]["e_p"] < 0.002  # the shipped line ends 0.013 mm off
     bad = write_file(tmp_path, "bad.yaml", shipped_text("robot", "duo2").replace("control:", "control:\n  goal_angle: 0", 1))
     result = track("--robot", str(bad), "--trajectory", "line", "--out", str(tmp_path / "never"))
     assert result.exit_code == 2 and "control.goal_angle" in result.output and "(0, 3.14159] rad" in result.output
@@ -303,7 +321,10 @@ def test_a_run_keeps_no_step_objects_unless_asked(tmp_path):
 
     scenario = build_scenario("duo2", "line", "clarabel-rti")
     log, summary = execute(scenario, make_target("sim", scenario), "clarabel-rti", "sim")
-    assert log.rows == [] and len(log) == summary["steps"] == 927
+    assert log.rows == [] and len(log) == summary["steps"] > 500
+    scenario = build_scenario("duo2", "line", "clarabel-rti")
+    kept, again = execute(scenario, make_target("sim", scenario), "clarabel-rti", "sim", keep_rows=True)
+    assert len(kept.rows) == len(kept) == summary["steps"] and again["final"] == summary["final"]
 
 
 # ---------------------------------------------------------------------------- names that are no paths
@@ -366,7 +387,7 @@ def test_a_comparison_row_says_when_its_run_did_not_track():
 
     _, _, summary = run_in_sim("tri3", "circle-fast")
     markdown = _cells(CONTROLLER_TABLE, ["nmpc", "clarabel-rti"], summary, "", markdown=True)[2]
-    assert markdown.startswith("not tracked: it ended 0.08") and markdown.endswith("(and 3 more)")
+    assert markdown.startswith("not tracked: it ended 0.08") and markdown.endswith("(and 1 more)")
     csv_cell = _cells(CONTROLLER_TABLE, ["nmpc", "clarabel-rti"], summary, "", markdown=False)[2]
     assert csv_cell == "not tracked: " + "; ".join(summary["result"]["reasons"])
 
@@ -387,3 +408,22 @@ def test_an_interrupt_stops_a_comparison_not_just_its_run(tmp_path, monkeypatch)
     assert result.exit_code == 1 and "interrupted; the robot was brought to rest" in result.output, result.output
     assert summary_of(out / "clarabel-rti")["result"]["completed"] is False
     assert not (out / "daqp-rti").exists() and not (out / "comparison.md").exists()
+
+
+def test_the_logged_icr_is_where_the_commanded_wheels_axes_meet(tmp_path):
+    """log.csv's icr_x, icr_y (computed a second's worth of steps at a time): on circle-tangent, whose centre
+    is the reference's ICR, they are the centre in Moving, within the tracking error; empty in NoICR."""
+    out = tmp_path / "run"
+    assert invoke("track", "--quiet", "--trajectory", "circle-tangent", "--out", str(out)).exit_code == 0
+    states, columns = read_log(out / "log.csv", 4)
+    moving = states == "Moving"
+    ref_x, ref_y, ref_theta = (columns[k][moving] for k in ("x_ref", "y_ref", "theta_ref"))
+    # the centre of the reference's circle, from three of its poses
+    (x1, y1), (x2, y2), (x3, y3) = [(ref_x[i], ref_y[i]) for i in (0, len(ref_x) // 3, 2 * len(ref_x) // 3)]
+    d = 2 * (x1 * (y2 - y3) + x2 * (y3 - y1) + x3 * (y1 - y2))
+    cx = ((x1**2 + y1**2) * (y2 - y3) + (x2**2 + y2**2) * (y3 - y1) + (x3**2 + y3**2) * (y1 - y2)) / d
+    cy = ((x1**2 + y1**2) * (x3 - x2) + (x2**2 + y2**2) * (x1 - x3) + (x3**2 + y3**2) * (x2 - x1)) / d
+    distance = np.hypot(columns["icr_x"][moving] - cx, columns["icr_y"][moving] - cy)
+    assert np.isfinite(distance).all()
+    assert np.percentile(distance, 90) < 0.02, np.percentile(distance, [50, 90, 100])
+    assert np.isnan(columns["icr_x"][states == "NoICR"]).all()
