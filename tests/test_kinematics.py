@@ -284,3 +284,12 @@ def test_misalignments_of_a_batch_are_each_rows_misalignment(n):
     for beta, twist, angle in zip(betas, twists, batch):
         assert angle == pytest.approx(kin.misalignment(beta, twist), abs=1e-12)
     assert batch[0] < 1e-9
+
+
+@pytest.mark.parametrize("n", [2, 3, 4, 6])
+def test_fastest_joint_speed_is_the_largest_of_joint_speeds(n):
+    rng = np.random.default_rng(50 + n)
+    kin = random_wheels(rng, n)
+    for twist in rng.normal(size=(20, 3)):
+        assert kin.fastest_joint_speed(twist) == pytest.approx(float(np.max(kin.joint_speeds(twist))), rel=1e-15)
+    assert kin.fastest_joint_speed([-kin.a[0], kin.b[0], 0.0]) == pytest.approx(np.hypot(kin.a[0], kin.b[0]))

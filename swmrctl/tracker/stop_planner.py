@@ -105,7 +105,7 @@ class StopPlanner:
         risen = approach is not None and approach.risen(error, on_goal, ended, ctl.stop_margin)
         kept = Approach(error, on_goal, ended) if approach is None else approach.then(error, on_goal, ended)
         if on_goal:
-            if ended and np.max(self.kinematics.joint_speeds(twist)) < ctl.stop_speed:
+            if ended and self.kinematics.fastest_joint_speed(twist) < ctl.stop_speed:
                 return StopDecision(AT_REST_ON_GOAL, gain), kept
             if risen:
                 return StopDecision(NEAREST_REST, gain), kept
@@ -161,7 +161,7 @@ class StopPlanner:
     def _tail(self, twist: np.ndarray) -> float:
         """The fraction of twist/K that Stopping travels before every joint is slower than stop_speed
         (the speeds decay alike, so: 1 - stop_speed / the fastest joint's speed; 0 at or below it)."""
-        fastest = float(np.max(self.kinematics.joint_speeds(twist)))
+        fastest = self.kinematics.fastest_joint_speed(twist)
         return max(0.0, 1.0 - self.control.stop_speed / fastest) if fastest > 0 else 0.0
 
     def _k_max(self, twist: np.ndarray) -> float:
@@ -206,7 +206,7 @@ class StopPlanner:
 
     def _fastest_drive(self, twist: np.ndarray) -> float:
         """A bound on every wheel's |v_iW| under the twist: |v_iS + d omega| <= |p_dot_iS| + d |omega|."""
-        return float(np.max(self.kinematics.joint_speeds(twist))) + self.kinematics.d * abs(float(twist[2]))
+        return self.kinematics.fastest_joint_speed(twist) + self.kinematics.d * abs(float(twist[2]))
 
     def safe_gain(self, twist: np.ndarray, k_cap: float) -> float:
         """The largest K <= k_cap whose open-loop stop decelerates no wheel's drive faster than `deceleration`.
@@ -230,20 +230,36 @@ def landing_gain(
     heading_weight theta) of the target pose (x, y, theta), is searched over h on a grid, then refined
     between the best point's neighbours.
     """
-    def distance(h: float) -> float:
-        rest = integrate_pose(pose, twist, tail * h)
-        if heading_weight:
-            return math.hypot(rest[0] - target[0], rest[1] - target[1],
-                              heading_weight * math.remainder(rest[2] - target[2], 2.0 * math.pi))
-        return math.hypot(rest[0] - target[0], rest[1] - target[1])
+    px, py, th = (float(v) for v in pose)
+    vx, vy, w = (float(v) for v in twist)
+    tx, ty = float(target[0]), float(target[1])
+    tth = float(target[2]) if heading_weight else 0.0  # a target of (x, y) alone has no heading
+    c, s = math.cos(th), math.sin(th)
 
-    h = np.geomspace(1.0 / k_max, 1.0 / k_min, 17) if k_max > k_min else np.array([1.0 / k_min])
-    d = [distance(x) for x in h]
-    i = int(np.argmin(d))
-    best_h = float(h[i])
-    if h.size > 1:
-        lo, hi = h[max(i - 1, 0)], h[min(i + 1, h.size - 1)]
-        x, fx = bounded_minimum(distance, float(lo), float(hi), xatol=1e-9)
+    def distance(h: float) -> float:  # of integrate_pose(pose, twist, tail * h), in plain floats
+        h = tail * h
+        phi = w * h
+        if abs(phi) < 1e-6:
+            sa, ca_ = 1.0 - phi * phi / 6.0, phi / 2.0
+        else:
+            sa, ca_ = math.sin(phi) / phi, (1.0 - math.cos(phi)) / phi
+        dx_b, dy_b = (sa * vx - ca_ * vy) * h, (ca_ * vx + sa * vy) * h
+        ex, ey = px + c * dx_b - s * dy_b - tx, py + s * dx_b + c * dy_b - ty
+        if heading_weight:
+            return math.hypot(ex, ey, heading_weight * math.remainder(th + phi - tth, 2.0 * math.pi))
+        return math.hypot(ex, ey)
+
+    if k_max > k_min:  # 17 points, geometrically spaced from 1/k_max to 1/k_min
+        shortest, ratio = 1.0 / k_max, k_max / k_min
+        h = [shortest * ratio ** (j / 16) for j in range(16)] + [1.0 / k_min]
+    else:
+        h = [1.0 / k_min]
+    d = [distance(v) for v in h]
+    i = min(range(len(h)), key=d.__getitem__)
+    best_h = h[i]
+    if len(h) > 1:
+        lo, hi = h[max(i - 1, 0)], h[min(i + 1, len(h) - 1)]
+        x, fx = bounded_minimum(distance, lo, hi, xatol=1e-9)
         if fx < d[i]:
             best_h = x
     return 1.0 / best_h, integrate_pose(pose, twist, tail * best_h)
