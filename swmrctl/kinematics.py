@@ -9,7 +9,7 @@ wheel centre, omega_i the steering rate. A body twist is (v_x, v_y, omega) of th
 
 forward   fit_twist: the body twist that best fits the wheels' steering angles, steering rates and drive
           velocities (least squares, as odometry does), and the slip that no rigid motion explains;
-inverse   joint_velocities / joint_speeds (fastest_joint_speed) / drive_velocities: what each wheel does under a body twist;
+inverse   joint_velocities / joint_speeds (fastest_ / slowest_joint_speed) / drive_velocities: what each wheel does under a body twist;
           twist_from_reduced and v1s: between a twist and the reduced state (beta_1, v_1S, omega);
 ICR       lateral_matrix, icr_twist(s), icr_twist_toward, misalignment(s), has_icr, icr_on_joint, curvature,
           icr_point.
@@ -128,6 +128,11 @@ class WheelKinematics:
         """max(joint_speeds(twist)) in plain floats (the stop planner asks it at every step)."""
         vx, vy, w = float(twist[0]), float(twist[1]), float(twist[2])
         return max(math.hypot(vx - w * a, vy + w * b) for a, b in zip(self._a, self._b))
+
+    def slowest_joint_speed(self, twist) -> float:
+        """min(joint_speeds(twist)) in plain floats."""
+        vx, vy, w = float(twist[0]), float(twist[1]), float(twist[2])
+        return min(math.hypot(vx - w * a, vy + w * b) for a, b in zip(self._a, self._b))
 
     def drive_velocities(self, twist: np.ndarray, beta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(v_iW, v_iS) of every wheel under a body twist with the steering held at beta (omega_i = 0).

@@ -194,3 +194,22 @@ def test_line_from_zero_against_a_sampling_position_drive(tmp_path):
     assert summary["bounds"]["violations"] == 0
     assert summary["tracking"]["e_p_max"] < 0.05
     assert summary["final"]["e_p"] < 0.02
+
+
+def test_a_base_that_crawls_off_the_goal_stops_instead_of_flipping(tmp_path):
+    """A six-wheeled base up to 0.45 m wide on the quick slalom (faster than its drives allow): near the end
+    the base slowed to 1-2 mm/s off the goal, the NMPC's problem degenerated (slack 10.8, curvature 3 -> 20 1/m)
+    and asked for 11 steering flips and 2 clamped commands. The stop planner's `crawling` ends Moving there."""
+    from conftest import invoke, shipped_data, write_yaml
+
+    robot = shipped_data("robot", "duo2")  # the MPO-700's limits and control, no hardware section
+    robot["name"] = "six"
+    robot["wheels"] = [{"x": 0.0200, "y": 0.2701}, {"x": -0.2340, "y": 0.4003}, {"x": -0.0966, "y": -0.3884},
+                       {"x": 0.0153, "y": -0.3807}, {"x": 0.3117, "y": 0.0458}, {"x": 0.1343, "y": 0.2120}]
+    robot["caster_offset"] = 0.0331
+    out = tmp_path / "run"
+    result = invoke("track", "-q", "--robot", str(write_yaml(tmp_path, "six.yaml", robot)),
+                    "--trajectory", "quick-slalom", "--out", str(out))
+    summary = yaml.safe_load((out / "summary.json").read_text())
+    assert result.exit_code == 0 and summary["moving_ended_by"] == "crawling", result.output
+    assert summary["singularity"]["steering_flips"] == 0 and summary["bounds"]["violations"] == 0

@@ -53,7 +53,7 @@ def test_the_rules_are_one_table_with_a_name_and_an_event_each():
     names = [rule.name for rule in RULES]
     assert names == ["initial_icr", "initial_no_icr", "landed", "start_configuration_needed",
                      "trajectory_available", "start_speed_reached", "overrun", "turns_back", "at_rest_on_goal",
-                     "nearest_rest", "closest_after_end", "no_plan", "at_rest"]
+                     "nearest_rest", "closest_after_end", "crawling", "no_plan", "at_rest"]
     events = [rule.event for rule in RULES if rule.event is not None]
     assert len(set(events)) == len(events)
     moving_ends = [rule for rule in RULES if rule.source is State.MOVING]
@@ -256,6 +256,16 @@ def test_closest_after_end(tracker):
     _, info = moving(tracker, tracker.ref.duration + 0.5, behind_final(tracker, 0.1), 0.05,
                      rest_error=Approach(0.06, on_goal=False, ended=True))
     assert info.rules == [] and tracker.rest_error.least == pytest.approx(0.053, abs=1e-4)  # 5 cm and the tail
+
+
+def test_crawling(tracker):
+    # 5 cm short of the final pose, every joint at 4 mm/s: below half the sign constraints' epsilon (0.01 m/s)
+    assert tracker.planner.crawl_speed == pytest.approx(0.5 * tracker.robot.nmpc.sign_epsilon)
+    _, info = moving(tracker, tracker.ref.duration - 1.0, behind_final(tracker, 0.05), 0.004)
+    assert_moving_ended_by(tracker, info, "crawling")
+    assert info.events == ["a joint crawls off the goal: stopping where the base is"]
+    _, info = moving(tracker, tracker.ref.duration - 1.0, behind_final(tracker, 0.05), 0.006)
+    assert info.rules == [] and info.state == State.MOVING
 
 
 class FailingBackend:

@@ -12,7 +12,7 @@ import pytest
 from swmrctl.config import load_robot
 from swmrctl.kinematics import WheelKinematics
 from swmrctl.tracker.stop_planner import (
-    AT_REST_ON_GOAL, CLOSEST_AFTER_END, NEAREST_REST, OVERRUN, STOP_RULES, TURNS_BACK, Approach, StopPlanner,
+    AT_REST_ON_GOAL, CLOSEST_AFTER_END, CRAWLING, NEAREST_REST, OVERRUN, STOP_RULES, TURNS_BACK, Approach, StopPlanner,
     bounded_minimum, landing_gain,
 )
 
@@ -140,6 +140,25 @@ def test_nearest_rest_needs_the_rest_pose_on_the_goal():
     assert rule(END - 1.0, turned, twist, rest_error=on_goal_since(0.0)) == NEAREST_REST
 
 
+def test_crawling_fires_off_the_goal_once_a_joint_is_slower_than_crawl_speed():
+    """Off the goal, a joint slower than crawl_speed ends Moving at once (the NMPC's model degenerates as the
+    joints slow: a random six-wheeled base, 11 flips on the quick slalom); on the goal the landing rules decide."""
+    crawler = replace(PLANNER, crawl_speed=0.005)
+    pose, slow = behind(0.05), forward(0.004)  # rests 5 cm short, every joint at 4 mm/s
+    decision, kept = decide(END - 1.0, pose, slow, planner=crawler)
+    assert decision.rule == CRAWLING and kept == Approach(pytest.approx(0.05 - 0.001), False, False)
+    assert decision.gain == pytest.approx(CTL.k_stop)  # the landing's K: the goal ahead, the longest stop is nearest
+    assert rule(END - 1.0, pose, forward(0.006), planner=crawler) is None  # not yet that slow
+    assert rule(END - 1.0, pose, slow) is None  # crawl_speed 0: never
+    assert rule(WINDOW - 1e-6, pose, slow, planner=crawler) is None  # before the stop_lead window
+    # about a point just beside wheel 1's joint: that joint crawls, the others do not
+    px, py = ROBOT.positions[0]
+    about_joint_1 = np.array([py + 0.001, -px, 1.0]) * 0.1
+    assert rule(END - 1.0, pose, about_joint_1, planner=crawler) == CRAWLING
+    on_goal = behind(travel(0.004))  # rests on the final pose: nearest_rest / at_rest_on_goal decide, not crawling
+    assert rule(END - 1.0, on_goal, slow, planner=crawler) is None
+
+
 def test_closest_after_end_fires_when_the_rest_error_grows_after_the_end():
     pose, twist = behind(travel(0.05) + 0.05), forward(0.05)  # rests 5 cm short: never on the goal
     least = off_goal_after_end(0.05 - CTL.stop_margin - 1e-6)
@@ -175,7 +194,7 @@ def test_a_stop_at_speed_decelerates_no_faster_than_the_bound():
 
 
 def test_every_rule_has_a_name_of_its_own():
-    assert len(set(STOP_RULES)) == len(STOP_RULES) == 5
+    assert len(set(STOP_RULES)) == len(STOP_RULES) == 6
 
 
 def test_the_planner_changes_nothing_it_is_given():

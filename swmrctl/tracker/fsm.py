@@ -34,7 +34,7 @@ from typing import Any, Callable
 import numpy as np
 
 from ..interfaces import Measurement, State
-from .stop_planner import AT_REST_ON_GOAL, CLOSEST_AFTER_END, NEAREST_REST, OVERRUN, TURNS_BACK
+from .stop_planner import AT_REST_ON_GOAL, CLOSEST_AFTER_END, CRAWLING, NEAREST_REST, OVERRUN, TURNS_BACK
 
 NO_PLAN = "no_plan"
 
@@ -215,6 +215,7 @@ RULES: tuple[Rule, ...] = (
     _moving_ends(AT_REST_ON_GOAL, _stop_rule(AT_REST_ON_GOAL), f"{_FINAL_POSE} (at rest on it)"),
     _moving_ends(NEAREST_REST, _stop_rule(NEAREST_REST), f"{_FINAL_POSE} (nearest predicted rest)"),
     _moving_ends(CLOSEST_AFTER_END, _stop_rule(CLOSEST_AFTER_END), f"{_FINAL_POSE} (closest after the reference's end)"),
+    _moving_ends(CRAWLING, _stop_rule(CRAWLING), "a joint crawls off the goal: stopping where the base is"),
     _moving_ends(NO_PLAN, _no_plan_left, "no plan left"),
     Rule("at_rest", State.STOPPING, _at_rest, _finish, State.READY, event="at rest"),
 )
@@ -239,7 +240,7 @@ _WITHOUT = {
         Rule(MOVING_FROM_REST, State.READY, _trajectory_available, _activate_from_rest, State.MOVING, chained=False,
              event="NMPC activated from rest (no Starting)"),
     )),
-    STOPPING: ((OVERRUN, TURNS_BACK, AT_REST_ON_GOAL, NEAREST_REST, CLOSEST_AFTER_END, NO_PLAN), (
+    STOPPING: ((OVERRUN, TURNS_BACK, AT_REST_ON_GOAL, NEAREST_REST, CLOSEST_AFTER_END, CRAWLING, NO_PLAN), (
         _SAFETY_STOP_AFTER_OVERRUN,
         Rule(NO_PLAN_SAFETY_STOP, State.MOVING, _no_plan_left, _safety_stop(NO_PLAN_SAFETY_STOP), State.STOPPING,
              event="no plan left: safety stop"),

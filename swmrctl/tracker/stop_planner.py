@@ -19,6 +19,9 @@ nearest_rest       the rest pose is on the goal and its landing error has risen 
                    least it has been since it came on the goal (measurement noise makes it jitter)
 closest_after_end  the reference has ended, the rest pose is not on the goal and its landing error has
                    risen `stop_margin` above the least since (the sign constraints keep the base moving)
+crawling           the rest pose is not on the goal and a joint has slowed below `crawl_speed` (half the sign
+                   constraints' epsilon): the NMPC's model degenerates there (its steering rates grow without
+                   bound as the joints slow), and the base is not going to land
 
 K never exceeds the control rate 1/T: Stopping's speed falls by (1 - K T) a period.
 
@@ -41,7 +44,8 @@ TURNS_BACK = "turns_back"
 AT_REST_ON_GOAL = "at_rest_on_goal"
 NEAREST_REST = "nearest_rest"
 CLOSEST_AFTER_END = "closest_after_end"
-STOP_RULES = (OVERRUN, TURNS_BACK, AT_REST_ON_GOAL, NEAREST_REST, CLOSEST_AFTER_END)  # in the order asked
+CRAWLING = "crawling"
+STOP_RULES = (OVERRUN, TURNS_BACK, AT_REST_ON_GOAL, NEAREST_REST, CLOSEST_AFTER_END, CRAWLING)  # in the order asked
 
 
 @dataclass(frozen=True)
@@ -79,6 +83,7 @@ class StopPlanner:
     final_pose: np.ndarray  # the reference's final pose (x, y, theta)
     duration: float  # the reference's duration [s]
     deceleration: float  # what Stopping may ask of any wheel's drive [m/s^2] (the bound, shrunk)
+    crawl_speed: float = 0.0  # m/s: off the goal, Moving ends once a joint is slower than this (0: never)
 
     def decide(
         self, tau: float, pose: np.ndarray, twist: np.ndarray, turns_back: bool, approach: Approach | None
@@ -112,6 +117,8 @@ class StopPlanner:
             return None, kept
         if ended and risen:
             return StopDecision(CLOSEST_AFTER_END, gain), kept
+        if self.kinematics.slowest_joint_speed(twist) < self.crawl_speed:
+            return StopDecision(CRAWLING, gain), kept
         return None, kept
 
     def stopping_gain(self, pose: np.ndarray, twist: np.ndarray, gain: float,

@@ -56,7 +56,8 @@ class Tracker:
         inner = self.robot.bounds.shrunk(self.robot.nmpc.bound_margin)
         self.steer_lo, self.steer_hi = inner.steer_velocity
         lo, hi = inner.drive_acceleration
-        self.planner = StopPlanner(self.kinematics, self.ctl, self.ref.final_pose(), self.ref.duration, min(-lo, hi))
+        self.planner = StopPlanner(self.kinematics, self.ctl, self.ref.final_pose(), self.ref.duration, min(-lo, hi),
+                                   crawl_speed=0.5 * self.robot.nmpc.sign_epsilon)
         self.estimate = ReducedState(self.kinematics, self.period)
         self._node_times = controller.ocp.settings.dt * np.arange(controller.ocp.N + 1)
         self._commands = {
