@@ -131,11 +131,11 @@ def icr_world(tracker: Tracker, rows: list[StepRow]) -> np.ndarray:
     for i in np.flatnonzero(admitted & (singular[:, 1] <= tol)):  # axes on one line: the ICR the tracker picks
         twist[i] = tracker.icr_twist(beta[i])
     vx, vy, w = twist[:, 0], twist[:, 1], twist[:, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        px, py = -vy / w, vx / w  # the ICR in the body frame (as WheelKinematics.icr_point)
     finite = np.abs(w) > 1e-9 * np.maximum(1.0, np.hypot(vx, vy))
     c, s = np.cos(chi[:, 2]), np.sin(chi[:, 2])
-    world = np.column_stack([chi[:, 0] + c * px - s * py, chi[:, 1] + s * px + c * py])
+    with np.errstate(divide="ignore", invalid="ignore"):  # omega = 0: at infinity, NaN below
+        px, py = -vy / w, vx / w  # the ICR in the body frame (as WheelKinematics.icr_point)
+        world = np.column_stack([chi[:, 0] + c * px - s * py, chi[:, 1] + s * px + c * py])
     world[~(finite & admitted)] = np.nan
     return world
 

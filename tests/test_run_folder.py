@@ -427,3 +427,20 @@ def test_the_logged_icr_is_where_the_commanded_wheels_axes_meet(tmp_path):
     assert np.isfinite(distance).all()
     assert np.percentile(distance, 90) < 0.02, np.percentile(distance, [50, 90, 100])
     assert np.isnan(columns["icr_x"][states == "NoICR"]).all()
+
+
+def test_a_straight_run_logs_no_icr_and_warns_of_nothing(tmp_path):
+    """A line with the constant profile: Starting translates (omega exactly 0, the ICR at infinity). log.csv
+    leaves the ICR empty there, and numpy's invalid-value warning (0 * inf) no longer reaches the user."""
+    import warnings
+
+    trajectory = write_file(tmp_path, "straight.yaml", "name: straight\npath: {type: line, from: [0, 0], to: [2, 0]}\n"
+                            "timing: {duration: 10.0, profile: constant}\n")
+    out = tmp_path / "run"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        result = invoke("track", "--quiet", "--trajectory", str(trajectory), "--out", str(out))
+    assert result.exit_code == 0, result.output
+    states, columns = read_log(out / "log.csv", 4)
+    starting = states == "Starting"
+    assert starting.any() and np.isnan(columns["icr_x"][starting]).all() and np.isnan(columns["icr_y"][starting]).all()
