@@ -258,9 +258,10 @@ def test_closest_after_end(tracker):
     assert info.rules == [] and tracker.rest_error.least == pytest.approx(0.053, abs=1e-4)  # 5 cm and the tail
 
 
-def test_crawling(tracker):
+def test_crawling(tracker, parts):
     # 5 cm short of the final pose, every joint at 4 mm/s: below half the sign constraints' epsilon (0.01 m/s)
     assert tracker.planner.crawl_speed == pytest.approx(0.5 * tracker.robot.nmpc.sign_epsilon)
+    assert Tracker(*parts, without=frozenset({"starting"})).planner.crawl_speed == 0.0  # Moving begins at rest
     _, info = moving(tracker, tracker.ref.duration - 1.0, behind_final(tracker, 0.05), 0.004)
     assert_moving_ended_by(tracker, info, "crawling")
     assert info.events == ["a joint crawls off the goal: stopping where the base is"]

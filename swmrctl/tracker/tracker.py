@@ -56,8 +56,10 @@ class Tracker:
         inner = self.robot.bounds.shrunk(self.robot.nmpc.bound_margin)
         self.steer_lo, self.steer_hi = inner.steer_velocity
         lo, hi = inner.drive_acceleration
+        # crawling: not in the run without Starting, whose Moving begins at rest (the paper's ablation: the NMPC fails)
+        crawl = 0.0 if fsm.STARTING in self.without else 0.5 * self.robot.nmpc.sign_epsilon
         self.planner = StopPlanner(self.kinematics, self.ctl, self.ref.final_pose(), self.ref.duration, min(-lo, hi),
-                                   crawl_speed=0.5 * self.robot.nmpc.sign_epsilon)
+                                   crawl_speed=crawl)
         self.estimate = ReducedState(self.kinematics, self.period)
         self._node_times = controller.ocp.settings.dt * np.arange(controller.ocp.N + 1)
         self._commands = {
