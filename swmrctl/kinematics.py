@@ -29,8 +29,12 @@ def wrap_angle(angle):
 
 def integrate_pose(pose: np.ndarray, twist: np.ndarray, h: float) -> np.ndarray:
     """Exact SE(2) exponential: move pose (x, y, theta) by a constant body twist for h seconds."""
-    x, y, th = pose
-    vx, vy, w = twist
+    th = pose[2]
+    return np.array(pose_step(pose[0], pose[1], th, math.cos(th), math.sin(th), twist[0], twist[1], twist[2], h))
+
+
+def pose_step(x, y, th, c, s, vx, vy, w, h) -> tuple[float, float, float]:
+    """integrate_pose in plain floats, with c, s = cos(th), sin(th) given (a search over h reuses them)."""
     phi = w * h
     if abs(phi) < 1e-6:
         sa, ca_ = 1.0 - phi * phi / 6.0, phi / 2.0
@@ -38,8 +42,7 @@ def integrate_pose(pose: np.ndarray, twist: np.ndarray, h: float) -> np.ndarray:
         sa, ca_ = math.sin(phi) / phi, (1.0 - math.cos(phi)) / phi
     dx_b = (sa * vx - ca_ * vy) * h
     dy_b = (ca_ * vx + sa * vy) * h
-    c, s = math.cos(th), math.sin(th)
-    return np.array([x + c * dx_b - s * dy_b, y + s * dx_b + c * dy_b, th + phi])
+    return x + c * dx_b - s * dy_b, y + s * dx_b + c * dy_b, th + phi
 
 
 class WheelKinematics:
@@ -124,15 +127,17 @@ class WheelKinematics:
         joint = self.joint_velocities(twist)
         return np.hypot(joint[:, 0], joint[:, 1])
 
+    def _plain_joint_speeds(self, twist) -> list[float]:
+        vx, vy, w = float(twist[0]), float(twist[1]), float(twist[2])
+        return [math.hypot(vx - w * a, vy + w * b) for a, b in zip(self._a, self._b)]
+
     def fastest_joint_speed(self, twist) -> float:
         """max(joint_speeds(twist)) in plain floats (the stop planner asks it at every step)."""
-        vx, vy, w = float(twist[0]), float(twist[1]), float(twist[2])
-        return max(math.hypot(vx - w * a, vy + w * b) for a, b in zip(self._a, self._b))
+        return max(self._plain_joint_speeds(twist))
 
     def slowest_joint_speed(self, twist) -> float:
         """min(joint_speeds(twist)) in plain floats."""
-        vx, vy, w = float(twist[0]), float(twist[1]), float(twist[2])
-        return min(math.hypot(vx - w * a, vy + w * b) for a, b in zip(self._a, self._b))
+        return min(self._plain_joint_speeds(twist))
 
     def drive_velocities(self, twist: np.ndarray, beta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(v_iW, v_iS) of every wheel under a body twist with the steering held at beta (omega_i = 0).
@@ -195,14 +200,7 @@ class WheelKinematics:
     def misalignment(self, beta: np.ndarray, twist: np.ndarray) -> float:
         """The largest angle (mod pi) between a wheel and the direction its steering joint moves in under
         `twist` [rad]; a wheel whose joint the twist leaves at rest (the ICR on it) fits any angle."""
-        beta = np.asarray(beta, dtype=float)
-        joint = self.joint_velocities(twist)
-        speed = np.hypot(joint[:, 0], joint[:, 1])
-        moving = speed > self.ON_JOINT * max(float(speed.max()), 1e-12)
-        if not moving.any():
-            return 0.0
-        across = np.abs(joint[:, 1] * np.cos(beta) - joint[:, 0] * np.sin(beta))
-        return float(np.max(np.arcsin(np.minimum(across[moving] / speed[moving], 1.0))))
+        return float(self.misalignments(np.asarray(beta, dtype=float)[None], np.asarray(twist, dtype=float)[None])[0])
 
     def icr_twists(self, betas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """icr_twist of each row of `betas` (k, n), in one batch: (k, 3) twists and the (k, 3) singular values
@@ -215,7 +213,8 @@ class WheelKinematics:
         return vt[:, 2, :], sv
 
     def misalignments(self, betas: np.ndarray, twists: np.ndarray) -> np.ndarray:
-        """misalignment of each row of `betas` (k, n) under the matching row of `twists` (k, 3), in one batch."""
+        """misalignment of each row of `betas` (k, n) under the matching row of `twists` (k, 3), in one batch
+        (0 where the twist moves no joint)."""
         betas, twists = np.asarray(betas, dtype=float), np.asarray(twists, dtype=float)
         jx = twists[:, :1] - twists[:, 2:] * self.a  # (k, n): joint_velocities of each row
         jy = twists[:, 1:2] + twists[:, 2:] * self.b

@@ -138,6 +138,9 @@ def test_misalignment_is_the_largest_wheel_angle_off_the_twist_mod_pi():
     beta = steering_for(kin, about_joint_1)
     beta[0] = 1.234
     assert kin.misalignment(beta, about_joint_1) < 1e-9
+    # in one batch (the log's ICR column), row by row the same; a twist that moves no joint: 0
+    batch = kin.misalignments(np.array([off, beta, off]), np.array([twist, about_joint_1, np.zeros(3)]))
+    np.testing.assert_allclose(batch, [0.007, 0.0, 0.0], rtol=1e-9, atol=1e-9)
 
 
 def test_collinear_axes_start_along_the_wanted_icr_whatever_the_noise():
@@ -273,23 +276,12 @@ def test_icr_twists_of_a_batch_are_each_rows_icr_twist(n):
 
 
 @pytest.mark.parametrize("n", [2, 3, 4, 6])
-def test_misalignments_of_a_batch_are_each_rows_misalignment(n):
-    rng = np.random.default_rng(40 + n)
-    kin = random_wheels(rng, n)
-    betas = rng.uniform(-4, 4, (20, n))
-    twists = rng.normal(size=(20, 3))
-    betas[0] = steering_for(kin, twists[0])  # aligned: 0
-    twists[1] = [-kin.a[0], kin.b[0], 1.0]  # about wheel 1's joint: that wheel fits any angle
-    batch = kin.misalignments(betas, twists)
-    for beta, twist, angle in zip(betas, twists, batch):
-        assert angle == pytest.approx(kin.misalignment(beta, twist), abs=1e-12)
-    assert batch[0] < 1e-9
-
-
-@pytest.mark.parametrize("n", [2, 3, 4, 6])
-def test_fastest_joint_speed_is_the_largest_of_joint_speeds(n):
+def test_fastest_and_slowest_joint_speed_are_the_extremes_of_joint_speeds(n):
     rng = np.random.default_rng(50 + n)
     kin = random_wheels(rng, n)
     for twist in rng.normal(size=(20, 3)):
-        assert kin.fastest_joint_speed(twist) == pytest.approx(float(np.max(kin.joint_speeds(twist))), rel=1e-15)
+        speeds = kin.joint_speeds(twist)
+        assert kin.fastest_joint_speed(twist) == pytest.approx(float(np.max(speeds)), rel=1e-15)
+        assert kin.slowest_joint_speed(twist) == pytest.approx(float(np.min(speeds)), rel=1e-15)
     assert kin.fastest_joint_speed([-kin.a[0], kin.b[0], 0.0]) == pytest.approx(np.hypot(kin.a[0], kin.b[0]))
+    assert kin.slowest_joint_speed([kin.a[0], -kin.b[0], 1.0]) < 1e-15  # about wheel 1's joint

@@ -37,7 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..config.robot import ControlConfig
-from ..kinematics import WheelKinematics, integrate_pose, wrap_angle
+from ..kinematics import WheelKinematics, integrate_pose, pose_step, wrap_angle
 
 OVERRUN = "overrun"
 TURNS_BACK = "turns_back"
@@ -244,17 +244,10 @@ def landing_gain(
     c, s = math.cos(th), math.sin(th)
 
     def distance(h: float) -> float:  # of integrate_pose(pose, twist, tail * h), in plain floats
-        h = tail * h
-        phi = w * h
-        if abs(phi) < 1e-6:
-            sa, ca_ = 1.0 - phi * phi / 6.0, phi / 2.0
-        else:
-            sa, ca_ = math.sin(phi) / phi, (1.0 - math.cos(phi)) / phi
-        dx_b, dy_b = (sa * vx - ca_ * vy) * h, (ca_ * vx + sa * vy) * h
-        ex, ey = px + c * dx_b - s * dy_b - tx, py + s * dx_b + c * dy_b - ty
+        rx, ry, rth = pose_step(px, py, th, c, s, vx, vy, w, tail * h)
         if heading_weight:
-            return math.hypot(ex, ey, heading_weight * math.remainder(th + phi - tth, 2.0 * math.pi))
-        return math.hypot(ex, ey)
+            return math.hypot(rx - tx, ry - ty, heading_weight * math.remainder(rth - tth, 2.0 * math.pi))
+        return math.hypot(rx - tx, ry - ty)
 
     if k_max > k_min:  # 17 points, geometrically spaced from 1/k_max to 1/k_min
         shortest, ratio = 1.0 / k_max, k_max / k_min
