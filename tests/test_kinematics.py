@@ -276,6 +276,19 @@ def test_icr_twists_of_a_batch_are_each_rows_icr_twist(n):
 
 
 @pytest.mark.parametrize("n", [2, 3, 4, 6])
+def test_misalignments_of_a_batch_on_any_wheels(n):
+    """Rows steered for their twists are aligned; a row with one wheel turned by 5 mrad is 5 mrad off."""
+    rng = np.random.default_rng(40 + n)
+    kin = random_wheels(rng, n)
+    twists = rng.normal(size=(20, 3))
+    betas = np.array([steering_for(kin, twist, rng) for twist in twists])
+    off = betas.copy()
+    off[:, n - 1] += 0.005
+    assert kin.misalignments(betas, twists).max() < 1e-9
+    np.testing.assert_allclose(kin.misalignments(off, twists), 0.005, rtol=1e-6)
+
+
+@pytest.mark.parametrize("n", [2, 3, 4, 6])
 def test_fastest_and_slowest_joint_speed_are_the_extremes_of_joint_speeds(n):
     rng = np.random.default_rng(50 + n)
     kin = random_wheels(rng, n)
