@@ -10,6 +10,7 @@ wheel centre, omega_i the steering rate. A body twist is (v_x, v_y, omega) of th
 forward   fit_twist: the body twist that best fits the wheels' steering angles, steering rates and drive
           velocities (least squares, as odometry does), and the slip that no rigid motion explains;
 inverse   joint_velocities / joint_speeds (fastest_ / slowest_joint_speed) / drive_velocities: what each wheel does under a body twist;
+          steering_for: the wheel angles of a twist's ICR;
           twist_from_reduced and v1s: between a twist and the reduced state (beta_1, v_1S, omega);
 ICR       lateral_matrix, icr_twist(s), icr_twist_toward, misalignment(s), has_icr, icr_on_joint, curvature,
           icr_point.
@@ -27,6 +28,15 @@ def wrap_angle(angle):
     return np.pi - np.mod(np.pi - np.asarray(angle, dtype=float), 2.0 * np.pi)
 
 
+def pose_errors(pose, ref_pose) -> tuple[float, float]:
+    """The position and heading error of `pose` against `ref_pose` (paper Table II's e_p, e_theta)."""
+    x, y, theta = pose[0], pose[1], pose[2]
+    dtheta = float(theta) - float(ref_pose[2])
+    # wrap_angle's arithmetic on one float (the same operations, without an array)
+    return float(np.hypot(float(x) - float(ref_pose[0]), float(y) - float(ref_pose[1]))), \
+        abs(math.pi - (math.pi - dtheta) % (2.0 * math.pi))
+
+
 def integrate_pose(pose: np.ndarray, twist: np.ndarray, h: float) -> np.ndarray:
     """Exact SE(2) exponential: move pose (x, y, theta) by a constant body twist for h seconds."""
     th = pose[2]
@@ -36,13 +46,31 @@ def integrate_pose(pose: np.ndarray, twist: np.ndarray, h: float) -> np.ndarray:
 def pose_step(x, y, th, c, s, vx, vy, w, h) -> tuple[float, float, float]:
     """integrate_pose in plain floats, with c, s = cos(th), sin(th) given (a search over h reuses them)."""
     phi = w * h
-    if abs(phi) < 1e-6:
-        sa, ca_ = 1.0 - phi * phi / 6.0, phi / 2.0
-    else:
-        sa, ca_ = math.sin(phi) / phi, (1.0 - math.cos(phi)) / phi
+    sa, ca_ = _arc_coefficients(phi)
     dx_b = (sa * vx - ca_ * vy) * h
     dy_b = (ca_ * vx + sa * vy) * h
     return x + c * dx_b - s * dy_b, y + s * dx_b + c * dy_b, th + phi
+
+
+def _arc_coefficients(phi: float) -> tuple[float, float]:
+    """(sin(phi) / phi, (1 - cos(phi)) / phi): the body-frame displacement of a constant twist turning by phi is
+    [[sa, -ca], [ca, sa]] (v_x, v_y) h (their series below 1e-6)."""
+    if abs(phi) < 1e-6:
+        return 1.0 - phi * phi / 6.0, phi / 2.0
+    return math.sin(phi) / phi, (1.0 - math.cos(phi)) / phi
+
+
+def twist_between(pose: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """The constant body twist that carries `pose` onto `target` in unit time (the SE(2) logarithm): the inverse
+    of integrate_pose(pose, twist, 1.0), turning the shorter way (|omega| <= pi)."""
+    x, y, th = (float(v) for v in pose)
+    phi = math.remainder(float(target[2]) - th, 2.0 * math.pi)
+    c, s = math.cos(th), math.sin(th)
+    dx, dy = float(target[0]) - x, float(target[1]) - y
+    body = np.array([c * dx + s * dy, -s * dx + c * dy])  # the displacement in the body frame at `pose`
+    sa, ca_ = _arc_coefficients(phi)
+    vx, vy = np.linalg.solve(np.array([[sa, -ca_], [ca_, sa]]), body)  # sa^2 + ca^2 > 0 for |phi| <= pi
+    return np.array([vx, vy, phi])
 
 
 class WheelKinematics:
@@ -138,6 +166,13 @@ class WheelKinematics:
     def slowest_joint_speed(self, twist) -> float:
         """min(joint_speeds(twist)) in plain floats."""
         return min(self._plain_joint_speeds(twist))
+
+    def steering_for(self, twist: np.ndarray, near: np.ndarray) -> np.ndarray:
+        """The wheel angles whose axes meet at the twist's ICR (each wheel rolling along its joint's velocity),
+        each on the branch (mod pi) nearest `near`: a wheel may roll either way."""
+        joint = self.joint_velocities(twist)
+        angles = np.arctan2(joint[:, 1], joint[:, 0])
+        return near + wrap_angle(2 * (angles - near)) / 2
 
     def drive_velocities(self, twist: np.ndarray, beta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(v_iW, v_iS) of every wheel under a body twist with the steering held at beta (omega_i = 0).

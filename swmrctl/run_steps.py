@@ -10,6 +10,7 @@ from array import array
 import numpy as np
 
 from .interfaces import State
+from .kinematics import pose_errors
 
 FLIP_THRESHOLD = 0.5  # rad in one step
 
@@ -24,15 +25,6 @@ _CODE = {state: float(k) for k, state in enumerate(STATES)}
 COLUMNS = ("t", "state", "violated", "flips", "failures", "fallbacks", "step_ms", "slip", "drive_max", "steer_max",
            "accel", "x", "y", "theta", "x_true", "y_true", "theta_true", "e_p", "e_theta", "e_p_true",
            "e_theta_true", "joint_speed", "slack", "stg_ms", "linearise_ms", "solve_ms")
-
-
-def pose_errors(pose, ref_pose) -> tuple[float, float]:
-    """The position and heading error of `pose` against `ref_pose` (paper Table II's e_p, e_theta)."""
-    x, y, theta = pose[0], pose[1], pose[2]
-    dtheta = float(theta) - float(ref_pose[2])
-    # wrap_angle's arithmetic on one float (the same operations, without an array)
-    return float(np.hypot(float(x) - float(ref_pose[0]), float(y) - float(ref_pose[1]))), \
-        abs(math.pi - (math.pi - dtheta) % (2.0 * math.pi))
 
 
 class StepRecord:

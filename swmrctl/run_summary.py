@@ -6,9 +6,10 @@ from __future__ import annotations
 import numpy as np
 
 from .interfaces import State
+from .kinematics import pose_errors
 from .log_schema import FINAL_TRUE, LIMIT_KEYS, MOVING_ENDED_BY, TRACKING_TRUE
 from .run import VIOLATION_TOLERANCE, RunLog
-from .run_steps import FLIP_THRESHOLD, pose_errors
+from .run_steps import FLIP_THRESHOLD
 from .tracker import Tracker
 
 END_WINDOW = 2.0  # s: the summary's end_of_run covers the reference's last seconds and what follows them
@@ -24,12 +25,15 @@ def _largest(values: np.ndarray) -> float:
 
 
 def _end_of_run(steps, tracker: Tracker) -> dict:
-    """The largest commands from END_WINDOW before the reference's end on (what paper Fig. 7 shows grow
-    when Stopping is removed): null when the reference never started."""
+    """The largest commands from END_WINDOW before the reference's end to the first rest (what paper Fig. 7 shows
+    grow when Stopping is removed; a final approach's steering at rest is not the end of tracking): null when
+    the reference never started."""
     end = {"window_s": END_WINDOW, "steer_velocity_max_abs": None, "drive_velocity_max_abs": None}
     if tracker.t_start is None:
         return end
     last = steps["t"] >= tracker.t_start + tracker.ref.duration - END_WINDOW
+    if tracker.rests:
+        last &= steps["t"] <= tracker.rests[0][0]
     if np.any(last):
         end["steer_velocity_max_abs"] = _largest(steps["steer_max"][last])
         end["drive_velocity_max_abs"] = _largest(steps["drive_max"][last])
@@ -45,6 +49,15 @@ def _errors(steps, moving: np.ndarray, suffix: str, final: np.ndarray) -> tuple[
     last = np.array([steps[name + suffix][-1] for name in ("x", "y", "theta")])
     e_p_final, e_th_final = pose_errors(last, final)
     return tracking, {"e_p": e_p_final, "e_theta": e_th_final}
+
+
+def _first_rest(tracker: Tracker, final: np.ndarray) -> dict | None:
+    """The error of the pose fed back where the first Stopping came to rest (before any final approach), None
+    when none did."""
+    if not tracker.rests:
+        return None
+    e_p, e_theta = pose_errors(tracker.rests[0][1], final)
+    return {"e_p": e_p, "e_theta": e_theta}
 
 
 def _fsm_states(steps) -> list[str]:
@@ -85,6 +98,8 @@ def summarize(log: RunLog, tracker: Tracker, meta: dict) -> dict:
         MOVING_ENDED_BY: tracker.moving_ended_by,
         "tracking": tracking,
         "final": final_error,
+        "final_approaches": tracker.approaches,
+        "first_rest": _first_rest(tracker, final),
         **truth,
         "bounds": {
             "drive_velocity_max_abs": _largest(steps["drive_max"]),

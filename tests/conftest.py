@@ -16,6 +16,12 @@ if TYPE_CHECKING:
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ["quick-slalom", "slalom", "circle-tangent", "circle-inward"]  # the paper's trajectories
 FULL_RUN = ["Ready", "Starting", "Moving", "Stopping", "Ready"]  # the FSM states of a run from rest to rest
+FINAL_APPROACH = ["NoICR", "Ready", "Starting", "Stopping"]  # the FSM states of one final approach
+
+
+def with_approaches(states: list[str], summary: dict) -> list[str]:
+    """`states` (ending at rest in Ready) with the run's final approaches before the last Ready."""
+    return [*states[:-1], *FINAL_APPROACH * summary["final_approaches"], states[-1]]
 _SHIPPED = {"robot": ROOT / "hw" / "robots", "trajectory": ROOT / "trajectories"}
 
 

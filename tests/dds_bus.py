@@ -36,6 +36,8 @@ from hw.ros_options import RosOptions  # noqa: E402
 from hw.ros_dds import QOS  # noqa: E402
 from hw.ros_types import dds_topic  # noqa: E402
 
+from conftest import with_approaches  # noqa: E402
+
 DOMAINS = iter(random.Random().sample(range(1, 233), 232))
 RUNS = itertools.count()
 WIRE_NODE = REPO / "tests" / "ros_wire_node.py"
@@ -71,7 +73,7 @@ def run_baseline(bus, controller: str, trajectory: Path) -> dict:
     assert status == (0 if summary["result"]["ok"] else 1), bus.output("track")
     assert summary["target"] == bus.target and summary["controller"] == controller
     moving = ["Moving"] if controller == "kinematic" else ["Starting", "Moving", "Stopping"]
-    assert summary["fsm_states"] == ["Ready", "NoICR", "Ready", *moving, "Ready"]
+    assert summary["fsm_states"] == with_approaches(["Ready", "NoICR", "Ready", *moving, "Ready"], summary)
     return summary
 
 

@@ -57,12 +57,15 @@ def names(rules):
 def test_each_variant_is_the_paper_table_with_rules_removed_and_replaced():
     assert fsm.rule_table() is fsm.RULES
     without_starting = fsm.rule_table(without=frozenset({"starting"}))
-    assert fsm.differences(without_starting) == {"removed": ["trajectory_available", "start_speed_reached"],
-                                                 "added": ["moving_from_rest"]}
+    assert fsm.differences(without_starting) == {
+        "removed": ["trajectory_available", "start_speed_reached", *fsm.FINAL_APPROACH_RULES],
+        "added": ["moving_from_rest"]}
     assert names(without_starting).index("moving_from_rest") == fsm.RULE_NAMES.index("trajectory_available")
     without_stopping = fsm.rule_table(without=frozenset({"stopping"}))
     assert fsm.differences(without_stopping)["added"] == ["overrun_safety_stop", "no_plan_safety_stop"]
     assert not {"turns_back", "nearest_rest", "overrun", "no_plan"} & set(names(without_stopping))
+    for variant in (without_starting, without_stopping, fsm.rule_table(kinematic=True)):
+        assert not set(fsm.FINAL_APPROACH_RULES) & set(names(variant))  # the paper's states, nothing mends their ends
     both = fsm.rule_table(without=frozenset({"starting", "stopping"}))
     assert set(fsm.differences(both)["removed"]) == (set(fsm.differences(without_starting)["removed"])
                                                     | set(fsm.differences(without_stopping)["removed"]))

@@ -24,7 +24,7 @@ from swmrctl.kinematics import WheelKinematics, wrap_angle
 from swmrctl.run import run_loop
 from swmrctl.run_summary import summarize
 
-from conftest import ROOT, run_in_sim
+from conftest import FULL_RUN, ROOT, run_in_sim, with_approaches
 
 
 FROM_ZERO = ["Ready", "NoICR", "Ready", "Starting", "Moving", "Stopping", "Ready"]
@@ -121,7 +121,7 @@ def coordinated_steps(scenario, log) -> np.ndarray:
 def test_no_steering_chatter_against_a_sampling_position_drive(tmp_path, delay, phase):
     """The old tracker: 131 and 70 flips (consecutive commands up to 3.0 and 4.5 rad apart), 2-4 clamped steps."""
     scenario, log, summary = run_sampled(turning_line(tmp_path), delay=delay, phase=phase)
-    assert summary["fsm_states"] == ["Ready", "Starting", "Moving", "Stopping", "Ready"]
+    assert summary["fsm_states"] == with_approaches(FULL_RUN, summary)
     assert summary["singularity"]["steering_flips"] == 0
     assert summary["bounds"]["violations"] == 0
     assert summary["final"]["e_p"] < 0.01

@@ -9,6 +9,7 @@ from solvers.base import Solution
 from swmrctl.config import load_robot, load_trajectory
 from swmrctl.controller import Controller
 from swmrctl.interfaces import Measurement, State
+from swmrctl.kinematics import integrate_pose
 from swmrctl.tracker import Tracker
 from swmrctl.tracker.fsm import RULES
 from swmrctl.tracker.stop_planner import Approach
@@ -53,7 +54,8 @@ def test_the_rules_are_one_table_with_a_name_and_an_event_each():
     names = [rule.name for rule in RULES]
     assert names == ["initial_icr", "initial_no_icr", "landed", "start_configuration_needed",
                      "trajectory_available", "start_speed_reached", "overrun", "turns_back", "at_rest_on_goal",
-                     "nearest_rest", "closest_after_end", "crawling", "no_plan", "at_rest"]
+                     "nearest_rest", "closest_after_end", "crawling", "no_plan", "final_approach",
+                     "final_approach_start", "final_approach_stop", "at_rest"]
     events = [rule.event for rule in RULES if rule.event is not None]
     assert len(set(events)) == len(events)
     moving_ends = [rule for rule in RULES if rule.source is State.MOVING]
@@ -323,3 +325,99 @@ def test_not_at_rest_above_stop_speed_or_on_the_first_stopping_step(tracker):
     stopping(tracker, 0.0, steps_taken=0)
     _, info = step(tracker, final_pose(tracker), np.zeros(tracker.n))
     assert info.rules == [] and not tracker.finished
+
+
+# ------------------------------------------------------------------------- the final approach
+def off_final(tr, ahead, left, turn):
+    """The final pose moved by (ahead, left) in its own frame and turned by `turn`."""
+    x, y, th = final_pose(tr)
+    c, s = np.cos(th), np.sin(th)
+    return np.array([x + c * ahead - s * left, y + s * ahead + c * left, th + turn])
+
+
+def test_final_approach(tracker):
+    stopping(tracker, 0.0)
+    rest = off_final(tracker, -0.006, 0.002, 0.012)
+    _, info = step(tracker, rest, np.zeros(tracker.n))
+    assert info.rules == ["final_approach"] and info.state == State.NOICR == tracker.state
+    assert info.events == ["at rest off the final pose: final approach", "final approach 1: 6.3 mm / 12.0 mrad off"]
+    move = tracker.final_approach
+    np.testing.assert_allclose(integrate_pose(rest, move.twist, 1.0), final_pose(tracker), atol=1e-12)
+    np.testing.assert_array_equal(tracker.noicr_target, move.beta)  # NoICR steers the wheels to its ICR
+    assert not tracker.finished and tracker.approaches == 1 and len(tracker.rests) == 1
+    assert tracker.estimate.v == tracker.estimate.omega == 0.0
+
+
+@pytest.mark.parametrize("rest", [(0.004, 0.0, 0.004), (0.06, 0.0, 0.0), (0.0, 0.0, 0.06)])
+def test_no_final_approach_within_its_tolerance_or_beyond_the_goal(tracker, rest):
+    stopping(tracker, 0.0)
+    _, info = step(tracker, off_final(tracker, *rest), np.zeros(tracker.n))
+    assert info.rules == ["at_rest"] and tracker.finished and tracker.approaches == 0
+
+
+def test_no_final_approach_once_the_attempts_are_spent(tracker):
+    stopping(tracker, 0.0)
+    tracker.approaches = tracker.ctl.approach_attempts
+    _, info = step(tracker, off_final(tracker, -0.006, 0.0, 0.0), np.zeros(tracker.n))
+    assert info.rules == ["at_rest"] and tracker.finished
+
+
+def approach_configured(tr, ahead, left, turn):
+    """The final approach's NoICR has landed: Ready, with the wheels on the move's ICR."""
+    stopping(tr, 0.0)
+    rest = off_final(tr, ahead, left, turn)
+    step(tr, rest, np.zeros(tr.n))
+    tr.state = State.READY
+    return rest, tr.final_approach
+
+
+def test_final_approach_start(tracker):
+    rest, move = approach_configured(tracker, -0.006, 0.002, 0.012)
+    _, info = step(tracker, rest, move.beta)
+    assert info.rules == ["final_approach_start"] and info.state == State.READY and tracker.state == State.STARTING
+    np.testing.assert_array_equal(tracker.held_beta, move.beta)
+    # the fastest joint accelerates at a_init, along the move's twist
+    _, info = step(tracker, rest, move.beta)
+    assert info.rules == [] and info.state == State.STARTING
+    twist = tracker.estimate.twist(move.beta[0])
+    assert tracker.kinematics.fastest_joint_speed(twist) == pytest.approx(tracker.period * tracker.ctl.a_init)
+    np.testing.assert_allclose(twist / np.linalg.norm(twist), move.twist / np.linalg.norm(move.twist), atol=1e-12)
+
+
+def test_final_approach_stop(tracker):
+    rest, move = approach_configured(tracker, -0.006, 0.002, 0.012)
+    step(tracker, rest, move.beta)
+    ended_by = tracker.moving_ended_by
+    # the fastest joint travels `length` in the move; a stop with K = k_stop from speed v carries it
+    # (v - stop_speed) / k_stop: at half of k_stop * length it lands short, and Starting goes on ...
+    length = tracker.kinematics.fastest_joint_speed(move.twist)
+    unit = move.twist / length
+
+    def along(speed):
+        tracker.estimate.v = tracker.kinematics.v1s(speed * unit, move.beta[0])
+        tracker.estimate.omega = speed * unit[2]
+
+    along(0.5 * tracker.ctl.k_stop * length)
+    _, info = step(tracker, rest, move.beta)
+    assert info.rules == [] and info.state == State.STARTING
+    # ... at twice it would carry the base past the final pose: Stopping with the landing's K
+    along(2.0 * tracker.ctl.k_stop * length + tracker.ctl.stop_speed)
+    _, info = step(tracker, rest, move.beta)
+    assert info.rules == ["final_approach_stop"] and info.state == State.STOPPING == tracker.state
+    assert tracker.stop_gain > tracker.ctl.k_stop and tracker.moving_ended_by == ended_by  # Moving's rule kept
+    np.testing.assert_allclose(tracker.stop_rest, final_pose(tracker), atol=1e-6)  # the stop's plan: on it
+
+
+def test_a_final_approach_that_makes_no_progress_is_not_sped_up_without_bound(tracker):
+    rest, move = approach_configured(tracker, -0.006, 0.002, 0.012)
+    step(tracker, rest, move.beta)
+    length = tracker.kinematics.fastest_joint_speed(move.twist)
+    unit = move.twist / length
+    needed = tracker.ctl.k_stop * length + tracker.ctl.stop_speed  # the fastest joint's speed the move needs
+    behind = integrate_pose(rest, move.twist, -5.0)  # the base measured five moves back (its wheels do not follow)
+    for speed, rules in ((1.9 * needed, []), (2.1 * needed, ["final_approach_stop"])):
+        tracker.estimate.v = tracker.kinematics.v1s(speed * unit, move.beta[0])
+        tracker.estimate.omega = speed * unit[2]
+        _, info = step(tracker, behind, move.beta)
+        assert info.rules == rules
+    assert tracker.stop_gain == pytest.approx(tracker.ctl.k_stop)  # the longest stop: it lands short

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from swmrctl.kinematics import WheelKinematics, integrate_pose, wrap_angle
+from swmrctl.kinematics import WheelKinematics, integrate_pose, twist_between, wrap_angle
 
 MPO700 = np.array([[0.24, -0.19], [0.24, 0.19], [-0.24, 0.19], [-0.24, -0.19]])
 D = 0.045
@@ -298,3 +298,31 @@ def test_fastest_and_slowest_joint_speed_are_the_extremes_of_joint_speeds(n):
         assert kin.slowest_joint_speed(twist) == pytest.approx(float(np.min(speeds)), rel=1e-15)
     assert kin.fastest_joint_speed([-kin.a[0], kin.b[0], 0.0]) == pytest.approx(np.hypot(kin.a[0], kin.b[0]))
     assert kin.slowest_joint_speed([kin.a[0], -kin.b[0], 1.0]) < 1e-15  # about wheel 1's joint
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_twist_between_carries_a_pose_onto_another_in_unit_time(seed):
+    rng = np.random.default_rng(seed)
+    for _ in range(50):
+        pose = np.array([rng.uniform(-5, 5), rng.uniform(-5, 5), rng.uniform(-10, 10)])
+        turn = rng.choice([0.0, 1e-9, rng.uniform(-0.05, 0.05), rng.uniform(-np.pi, np.pi), np.pi - 1e-9])
+        target = np.array([pose[0] + rng.uniform(-1, 1), pose[1] + rng.uniform(-1, 1),
+                           pose[2] + turn + 2 * np.pi * rng.integers(-2, 3)])
+        twist = twist_between(pose, target)
+        assert abs(twist[2]) <= np.pi + 1e-12  # the shorter way round
+        moved = integrate_pose(pose, twist, 1.0)
+        np.testing.assert_allclose(moved[:2], target[:2], atol=1e-12)
+        assert abs(wrap_angle(moved[2] - target[2])) < 1e-12
+    np.testing.assert_array_equal(twist_between(pose, pose), np.zeros(3))
+
+
+@pytest.mark.parametrize("n", [2, 3, 4, 6])
+def test_steering_for_meets_at_the_twists_icr_on_the_nearest_branch(n):
+    rng = np.random.default_rng(10 + n)
+    for _ in range(20):
+        kin = random_wheels(rng, n)
+        twist = random_twist(rng)
+        near = rng.uniform(-4, 4, n)
+        beta = kin.steering_for(twist, near)
+        np.testing.assert_allclose(kin.lateral_matrix(beta) @ twist, 0.0, atol=1e-12)  # no wheel slips sideways
+        assert np.all(np.abs(beta - near) <= np.pi / 2 + 1e-12)  # each the branch (mod pi) least far

@@ -54,6 +54,19 @@ def test_the_stop_lands_under_lag_latency_and_noise(robot, trajectory, seed):
     assert summary["fsm_states"][0] == "Ready"  # no NoICR at rest from the steering noise
 
 
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_a_heading_the_stop_could_not_land_is_approached(seed):
+    """tri3 on the quick slalom, whose reference asks its drives for more than their bound: with 50 ms of lag the
+    stop's fixed arc rests 7.5 mm / 15 mrad off (Moving ends 18 mrad behind), and the final approach carries the
+    base from there onto the final pose along the one ICR that joins them."""
+    summary = run("tri3", "quick-slalom", sim=realistic(seed))
+    assert summary["first_rest"]["e_theta"] > 0.01  # where the stop rested
+    assert_lands(summary)
+    assert summary["final_approaches"] >= 1 and summary["result"]["ok"]
+    events = [e["event"] for e in summary["events"]]
+    assert "at rest off the final pose: final approach" in events
+
+
 def test_the_ideal_simulator_lands_on_the_final_pose():
     """Where the world does what the tracker says, the stop lands where it was planned: the prediction knows
     that Stopping ends at stop_speed, and the landing weighs the heading (was 1.8 mm / 18.3 mrad off)."""

@@ -23,7 +23,7 @@ from hw.ros_types import Bool, Float64MultiArray, JointState, Odometry, TFMessag
 from swmrctl.config import ConfigError, load_robot  # noqa: E402
 from swmrctl.kinematics import wrap_angle  # noqa: E402
 
-from conftest import FULL_RUN, edited, invoke, shipped_text, write_file  # noqa: E402
+from conftest import FULL_RUN, edited, invoke, shipped_text, with_approaches, write_file  # noqa: E402
 
 ROBOT = load_robot("swerve3")
 STEER_JOINTS = [w.steer.joint for w in ROBOT.hardware.wheels]
@@ -127,7 +127,8 @@ def test_a_three_wheeled_base_turns_and_translates_to_its_end(bus):
     print(f"3-wheel closed loop: final e_p {summary['final']['e_p'] * 1000:.1f} mm, "
           f"e_theta {summary['final']['e_theta']:.4f} rad, e_p_max {summary['tracking']['e_p_max'] * 1000:.1f} mm")
     # The fake base's wheels stand at 0 rad, not in the quarter turn's start configuration: steered there first.
-    assert summary["target"] == "ros2-control" and summary["fsm_states"] == ["Ready", "NoICR", *FULL_RUN]
+    assert summary["target"] == "ros2-control"
+    assert summary["fsm_states"] == with_approaches(["Ready", "NoICR", *FULL_RUN], summary)
     assert summary["final"]["e_p"] < 0.02 and summary["tracking"]["e_p_max"] < 0.05
     assert summary["bounds"]["violations"] == 0
     assert summary["duration_s"] == pytest.approx(summary["steps"] / ROBOT.control.rate_hz, rel=0.02)

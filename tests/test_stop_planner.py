@@ -297,7 +297,7 @@ def test_the_landing_weighs_the_heading_with_the_position():
     final = on_arc + np.array([0.0, 0.0, 0.015])  # its heading 15 mrad further on
     planner = replace(PLANNER, final_pose=final)
     gain, rest = planner.landing(pose, twist, 0.5)
-    grid = np.geomspace(0.5, planner.deceleration / planner._fastest_drive(twist), 20001)
+    grid = np.geomspace(0.5, planner.deceleration / planner.fastest_drive(twist), 20001)
     errors = [planner.landing_error(planner.rest_pose(pose, twist, k)) for k in grid]
     assert min(errors) - 1e-8 <= planner.landing_error(rest) <= min(errors)
     assert planner.landing_error(rest) < planner.landing_error(on_arc) - 1e-4

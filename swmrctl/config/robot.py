@@ -30,6 +30,7 @@ STEER_VELOCITY = positive(30.0, "rad/s")
 RATE = Range(1.0, 1000.0, "Hz")
 GAIN = positive(100.0)  # kp, kd of Algorithm 1
 SPEED = positive(1.0, "m/s")  # the FSM's speed thresholds
+APPROACH_ATTEMPTS = (0, 10)  # each one a few seconds at rest and a short move
 HORIZON = (1, 100)  # N = 100 builds in about a minute; N = 1000 would exhaust gcc's memory
 STEP = Range(0.001, 1.0, "s")
 WEIGHT = Range(1e-6, 1e6)
@@ -119,6 +120,12 @@ class ControlConfig(Section):
     icr_tolerance: In(Range(1e-6, 0.5, "rad")) = 0.015  # rad: the wheels admit an ICR when each is this close (mod pi) to
     # the angle its axis has through the least-squares one (a few deviations of steering encoder noise, 2e-3 rad)
     dls_damping: In(Range(1e-6, 1.0, "m/s")) = 0.01  # m/s: damping of the singularity-robust inverse of H (acts below ~this v_1S)
+    # The final approach: a base at rest off the final pose by more than approach_distance or approach_angle (but
+    # within goal_distance and goal_angle) is moved onto it along the one ICR that joins the two poses, at most
+    # approach_attempts times (0: never, the paper's FSM).
+    approach_attempts: Annotated[int, BeforeValidator(integer(*APPROACH_ATTEMPTS))] = 2
+    approach_distance: In(positive(10.0, "m")) = 0.005  # m
+    approach_angle: In(positive(math.pi, "rad")) = 0.005  # rad
     # A run that ends farther than this from the reference's final pose has not tracked it (exit status 1).
     goal_distance: In(positive(10.0, "m")) = 0.05  # m
     goal_angle: In(positive(math.pi, "rad")) = 0.05  # rad

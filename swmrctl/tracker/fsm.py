@@ -9,6 +9,10 @@ A rule is (name, source state, guard, action, next state). A control step in sta
 3. that state's *after* rules are asked; the first whose guard holds fires, and its next state is
    the state of the next step (Ready -> Starting, Ready -> NoICR).
 
+A base that Stopping brought to rest off the final pose makes a *final approach* (final_approach.py): NoICR ->
+Ready -> Starting -> Stopping again along the one ICR that joins its rest pose and the final pose, by the
+rules FINAL_APPROACH_RULES.
+
 The first step starts from no state (source None). Guards are queries; what changes the tracker is
 an action (and a state's command). Moving's guards share the step's work: the stop planner's
 decision and the backend's solution are each computed the first time a guard asks for them
@@ -17,7 +21,8 @@ decision and the backend's solution are each computed the first time a guard ask
 A tracker runs one table (Tracker.rules), made by `rule_table`: the paper's (RULES), or a variant of it with
 rules removed and replaced, never a branch elsewhere:
 
-- without Starting (the paper's first ablation): Ready -> Moving from rest, the NMPC activated there;
+- without Starting (the paper's first ablation): Ready -> Moving from rest, the NMPC activated there (no final
+  approach: nor in the other variants);
 - without Stopping (its second): no stop planner; Moving lasts until the reference has ended plus `overrun`
   (or the NMPC has no plan left), then a safety stop brings the base to rest as fast as the drives'
   acceleration bound allows (state Stopping, the only one that commands an open-loop stop);
@@ -34,6 +39,7 @@ from typing import Any, Callable
 import numpy as np
 
 from ..interfaces import Measurement, State
+from . import final_approach
 from .stop_planner import AT_REST_ON_GOAL, CLOSEST_AFTER_END, CRAWLING, NEAREST_REST, OVERRUN, TURNS_BACK
 
 NO_PLAN = "no_plan"
@@ -52,6 +58,9 @@ class Step:
     prepared: Any = None  # the NMPC's PreparedStep
     stop: Any = None  # the stop planner's StopDecision, or None
     result: Any = None  # the backend's NmpcResult
+    # at rest after Stopping: the final approach's move (final_approach.wanted), once asked
+    approach_asked: bool = False
+    approach: Any = None
 
 
 @dataclass
@@ -101,15 +110,17 @@ def _landed_with_icr(tr, step: Step) -> bool:
 def _start_configuration_needed(tr, step: Step) -> bool:
     """No ICR, one on a steering joint (that wheel could not start), or wheels that are not in the
     reference's start configuration (starting along their ICR would leave the NMPC to turn them)."""
-    return not tr.finished and not tr.in_start_configuration(step.meas)
+    return not tr.finished and tr.final_approach is None and not tr.in_start_configuration(step.meas)
 
 
 def _trajectory_available(tr, step: Step) -> bool:
-    return not tr.finished and tr.in_start_configuration(step.meas)
+    return not tr.finished and tr.final_approach is None and tr.in_start_configuration(step.meas)
 
 
 def _at_start_speed(tr, step: Step) -> bool:
-    """Every joint moves at start_speed or faster."""
+    """Every joint moves at start_speed or faster (not in a final approach, whose Starting ends in Stopping)."""
+    if tr.final_approach is not None:
+        return False
     twist = tr.estimate.twist(tr.held_beta[0])
     return bool(np.min(tr.kinematics.joint_speeds(twist)) >= tr.ctl.start_speed)
 
@@ -142,9 +153,25 @@ def _at_rest(tr, step: Step) -> bool:
     return tr.stopping_steps > 0 and bool(np.max(np.abs(tr.open_loop_speeds())) < tr.ctl.stop_speed)
 
 
+def _at_rest_off_goal(tr, step: Step) -> bool:
+    """At rest, off the final pose by more than approach_distance or approach_angle but within goal_distance
+    and goal_angle, an approach left, and a fixed-ICR move onto the final pose that the wheels can make."""
+    return _at_rest(tr, step) and final_approach.wanted(tr, step) is not None
+
+
+def _approach_configured(tr, step: Step) -> bool:
+    """Ready in a final approach: NoICR has steered the wheels onto its ICR."""
+    return tr.final_approach is not None
+
+
+def _approach_lands(tr, step: Step) -> bool:
+    """A final approach's Starting: the stop from here lands on the final pose (final_approach.stop_gain)."""
+    return tr.final_approach is not None and final_approach.stop_gain(tr, step) is not None
+
+
 # ---------------------------------------------------------------------------------- actions
 def _regulate_steering(tr, step: Step) -> None:
-    tr.noicr_target, tr.landed = None, False  # the target is chosen at NoICR's first step
+    tr.noicr_target, tr.noicr_beta, tr.landed = None, None, False  # both chosen at NoICR's first step
 
 
 def _prepare_start(tr, step: Step) -> None:
@@ -192,8 +219,7 @@ def _moving_ends(rule: str, guard: Guard, event: str) -> Rule:
 
 
 def _finish(tr, step: Step) -> None:
-    tr.estimate.come_to_rest()
-    tr.finished = True
+    tr.finish(step.meas)
 
 
 # ---------------------------------------------------------------------------------- the table
@@ -217,8 +243,17 @@ RULES: tuple[Rule, ...] = (
     _moving_ends(CLOSEST_AFTER_END, _stop_rule(CLOSEST_AFTER_END), f"{_FINAL_POSE} (closest after the reference's end)"),
     _moving_ends(CRAWLING, _stop_rule(CRAWLING), "a joint crawls off the goal: stopping where the base is"),
     _moving_ends(NO_PLAN, _no_plan_left, "no plan left"),
+    # the final approach (final_approach.py): at rest off the final pose, NoICR -> Ready -> Starting -> Stopping again
+    Rule("final_approach", State.STOPPING, _at_rest_off_goal, final_approach.begin, State.NOICR,
+         event="at rest off the final pose: final approach"),
+    Rule("final_approach_start", State.READY, _approach_configured, final_approach.start, State.STARTING,
+         chained=False),
+    Rule("final_approach_stop", State.STARTING, _approach_lands, final_approach.stop, State.STOPPING,
+         event="final approach: stopping on the final pose"),
     Rule("at_rest", State.STOPPING, _at_rest, _finish, State.READY, event="at rest"),
 )
+
+FINAL_APPROACH_RULES = ("final_approach", "final_approach_start", "final_approach_stop")
 
 RULE_NAMES = tuple(rule.name for rule in RULES)
 
@@ -236,11 +271,12 @@ _SAFETY_STOP_AFTER_OVERRUN = Rule(OVERRUN_SAFETY_STOP, State.MOVING, _overrun_pa
 
 _WITHOUT = {
     # (the rules removed, the rules put in place of the first of them)
-    STARTING: (("trajectory_available", "start_speed_reached"), (
+    STARTING: (("trajectory_available", "start_speed_reached", *FINAL_APPROACH_RULES), (
         Rule(MOVING_FROM_REST, State.READY, _trajectory_available, _activate_from_rest, State.MOVING, chained=False,
              event="NMPC activated from rest (no Starting)"),
     )),
-    STOPPING: ((OVERRUN, TURNS_BACK, AT_REST_ON_GOAL, NEAREST_REST, CLOSEST_AFTER_END, CRAWLING, NO_PLAN), (
+    STOPPING: ((OVERRUN, TURNS_BACK, AT_REST_ON_GOAL, NEAREST_REST, CLOSEST_AFTER_END, CRAWLING, NO_PLAN,
+                *FINAL_APPROACH_RULES), (
         _SAFETY_STOP_AFTER_OVERRUN,
         Rule(NO_PLAN_SAFETY_STOP, State.MOVING, _no_plan_left, _safety_stop(NO_PLAN_SAFETY_STOP), State.STOPPING,
              event="no plan left: safety stop"),

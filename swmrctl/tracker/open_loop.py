@@ -1,8 +1,9 @@
 """What the open-loop states command (Sect. III): the base at rest, or rolling along a fixed ICR; no NMPC.
 
 NoICR     every wheel steered towards the reference's start configuration (start_configuration), base at rest
+          (or a final approach's ICR)
 Ready     rest: steering held, no drive
-Starting  along the held steering, u = (a_sign a_init, a_sign a_init kappa, 0)
+Starting  along the held steering, u = (a_sign a, a_sign a kappa, 0), a = start_accel (a_init but in a final approach)
 Stopping  along the held steering, u = (-K v_1S, -K omega, 0), K the stop planner's (re-planned at every step)
 
 Each command is a function of the tracker, whose run state it reads and updates (as the FSM's actions do),
@@ -14,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..interfaces import State, WheelCommand
-from ..kinematics import WheelKinematics, wrap_angle
+from ..kinematics import WheelKinematics
 from ..reference_table import TabulatedReference
 from .fsm import Step
 
@@ -30,15 +31,11 @@ def start_configuration(kinematics: WheelKinematics, ref: TabulatedReference, po
                         beta_now: np.ndarray) -> np.ndarray:
     """Wheel angles realising the reference's ICR at its start, each the nearest (mod pi) to beta_now."""
     twist = reference_twist_body(ref, pose)
-    joint = kinematics.joint_velocities(twist)
     if kinematics.icr_on_joint(twist):
         # The reference's ICR sits on a steering joint, so that wheel could never start
         # rolling: start by translating along the reference's direction instead.
         twist = np.array([twist[0], twist[1], 0.0]) if np.hypot(twist[0], twist[1]) > 1e-9 else np.array([1.0, 0, 0])
-        joint = kinematics.joint_velocities(twist)
-    angles = np.arctan2(joint[:, 1], joint[:, 0])
-    # A wheel may roll either way: pick the branch (mod pi) that needs the least steering.
-    return beta_now + wrap_angle(2 * (angles - beta_now)) / 2
+    return kinematics.steering_for(twist, beta_now)
 
 
 def fixed_icr_command(tr, beta: np.ndarray) -> tuple[WheelCommand, np.ndarray]:
@@ -50,9 +47,15 @@ def fixed_icr_command(tr, beta: np.ndarray) -> tuple[WheelCommand, np.ndarray]:
 
 
 def noicr_command(tr, step: Step):
+    """Steer every wheel towards the target at noicr_gain times its measured error, each period's command starting
+    where the previous one told the wheel to be (tr.noicr_beta; from the measured angle when NoICR began). A
+    position taken from the measurement instead would be stale by the command's latency, or noisy: a drive that
+    tracks the commanded position would pull the wheels back or shake them while the drives roll by the full
+    rate, and turn the base (MuJoCo, one period of latency: 47 mrad as two wheels steered 0.7 rad in place)."""
     meas = step.meas
     if tr.noicr_target is None:
         tr.noicr_target = tr.start_configuration(meas.pose, meas.beta)
+    beta = meas.beta if tr.noicr_beta is None else tr.noicr_beta
     error = tr.noicr_target - meas.beta
     if np.max(np.abs(error)) <= tr.ctl.noicr_tolerance:
         rates = error / tr.period  # the last step lands exactly on the target configuration
@@ -61,7 +64,8 @@ def noicr_command(tr, step: Step):
         rates = tr.ctl.noicr_gain * error
     rates = np.clip(rates, tr.steer_lo, tr.steer_hi)
     # Base at rest: each wheel centre circles its joint, v_iW = d * omega_i (Sect. II-B).
-    cmd = WheelCommand(meas.beta.copy(), rates, tr.kinematics.d * rates)
+    cmd = WheelCommand(beta.copy(), rates, tr.kinematics.d * rates)
+    tr.noicr_beta = beta + tr.period * rates
     return cmd, tr.step_info(State.NOICR, step, np.zeros(3), np.zeros(tr.n), float("nan"))
 
 
@@ -73,7 +77,7 @@ def ready_command(tr, step: Step):
 
 def starting_command(tr, step: Step):
     cmd, speed = fixed_icr_command(tr, tr.held_beta)
-    a = tr.a_sign * tr.ctl.a_init
+    a = tr.a_sign * tr.start_accel
     u = np.array([a, a * tr.kappa, 0.0])
     info = tr.step_info(State.STARTING, step, u, speed, tr.kappa)
     tr.estimate.integrate(u)

@@ -211,7 +211,7 @@ class StopPlanner:
         gain, rest = self.landing(pose, twist, k_min)
         return gain if self.on_goal(rest) else None
 
-    def _fastest_drive(self, twist: np.ndarray) -> float:
+    def fastest_drive(self, twist: np.ndarray) -> float:
         """A bound on every wheel's |v_iW| under the twist: |v_iS + d omega| <= |p_dot_iS| + d |omega|."""
         return self.kinematics.fastest_joint_speed(twist) + self.kinematics.d * abs(float(twist[2]))
 
@@ -221,7 +221,7 @@ class StopPlanner:
         Under u = -K (v_1S, omega, 0) every v_iW decays as exp(-K t): its deceleration is largest at the start,
         K |v_iW|. The safety stop of a run without Stopping uses it (k_cap: one control period's worth, 1/T).
         """
-        fastest = self._fastest_drive(twist)
+        fastest = self.fastest_drive(twist)
         return min(k_cap, self.deceleration / fastest) if fastest > 0 else k_cap
 
 

@@ -6,7 +6,8 @@ Starting  accelerate open loop along the fixed ICR, u = (a_init, a_init * kappa,
           steering joint moves at start_speed or more -> Moving (branch signs s_i fixed here)
 Moving    state trajectory generation + NMPC, until a stop rule fires -> Stopping
 Stopping  decelerate open loop along the fixed ICR, u = (-K v_1S, -K omega, 0), until every joint
-          speed is below stop_speed -> Ready (the run is over)
+          speed is below stop_speed -> Ready (the run is over), or, at rest off the final pose, -> NoICR for a
+          final approach (final_approach.py): its ICR, Ready, Starting, Stopping onto the final pose
 
 When the state changes is the FSM's (its rule table, fsm.rule_table), when Moving ends the stop planner's,
 v_1S and omega the estimator's (ReducedState); what the open-loop states command is open_loop's, what Moving
@@ -27,7 +28,7 @@ from ..controller import Controller
 from ..interfaces import Measurement, State, WheelCommand
 from ..reference_table import TabulatedReference
 from ..trajectory import Reference
-from . import closed_loop, fsm, open_loop
+from . import closed_loop, final_approach, fsm, open_loop
 from .fsm import StepInfo
 from .reduced_state import ReducedState
 from .stop_planner import StopDecision, StopPlanner
@@ -55,6 +56,7 @@ class Tracker:
         self.ctl = self.robot.control
         inner = self.robot.bounds.shrunk(self.robot.nmpc.bound_margin)
         self.steer_lo, self.steer_hi = inner.steer_velocity
+        self.drive_hi = min(-inner.drive_velocity[0], inner.drive_velocity[1])
         lo, hi = inner.drive_acceleration
         # crawling: not in the run without Starting, whose Moving begins at rest (the paper's ablation: the NMPC fails)
         crawl = 0.0 if fsm.STARTING in self.without else 0.5 * self.robot.nmpc.sign_epsilon
@@ -76,18 +78,23 @@ class Tracker:
         self.state: State | None = None
         self.finished = False  # Stopping has ended: Ready for good
         self.noicr_target: np.ndarray | None = None  # the steering NoICR regulates to
+        self.noicr_beta: np.ndarray | None = None  # the steering NoICR has commanded (None: from the measured)
         self.landed = False  # NoICR has commanded its final step onto the target
         self.t_start: float | None = None  # when the reference starts
         self.held_beta: np.ndarray | None = None  # the steering held through Starting or Stopping
         # Moving: where every wheel is commanded to be; the coordinated wheels' move only by their commanded rates
         self.beta_set: np.ndarray | None = None
         self.kappa = 0.0  # the open-loop phase's curvature
-        self.a_sign = 1.0  # Starting accelerates v_1S by a_sign * a_init
+        self.a_sign = 1.0  # Starting accelerates v_1S by a_sign * start_accel
+        self.start_accel = self.ctl.a_init  # (a final approach's: the fastest joint's acceleration is a_init)
         self.rest_error = None  # the stop planner's Approach at the last step: how its predicted landing has gone
         self.stop_gain = self.ctl.k_stop  # K of the current (or last) Stopping phase
         self.stop_rest: np.ndarray | None = None  # the rest pose Stopping plans to come to
         self.stopping_steps = 0  # Stopping steps taken in the current Stopping phase
         self.moving_ended_by: str | None = None  # the rule that ended Moving
+        self.final_approach: final_approach.FinalApproach | None = None  # the move under way
+        self.approaches = 0  # final approaches begun
+        self.rests: list[tuple[float, np.ndarray]] = []  # (time, pose) at the end of every Stopping phase
         self.nmpc_failures = 0
         self.fallback_steps = 0
 
@@ -176,19 +183,31 @@ class Tracker:
         v1 = self.kinematics.v1s(twist, meas.beta[0])
         self.kappa = float(twist[2] / v1)
         self.a_sign *= np.sign(v1)  # a_init accelerates v_1S, whose sign is wheel 1's rolling sense
+        self.start_accel = self.ctl.a_init
         self.held_beta = meas.beta.copy()
         self.t_start = meas.t + self.period  # the reference starts with the first Starting step
 
     def begin_stopping(self, step: fsm.Step, rule: str, gain: float) -> None:
         """Moving -> Stopping by `rule`, with the steering held where it is and gain K = `gain`."""
         self.moving_ended_by = rule
+        self.held_beta = step.meas.beta.copy()
+        self.stop_here(step, gain)
+
+    def stop_here(self, step: fsm.Step, gain: float) -> None:
+        """Stopping begins at this step with gain K = `gain`, the steering held at held_beta."""
         self.stop_gain = gain
         if gain != self.ctl.k_stop:
             step.events.append(f"stop gain K = {gain:.2f} 1/s")
-        self.held_beta = step.meas.beta.copy()
         self.kappa = self.estimate.curvature()
         self.stop_rest = self.planner.rest_pose(step.meas.pose, self.estimate.twist(self.held_beta[0]), gain)
         self.stopping_steps = 0  # the exit rule is asked from the next step on
+
+    def finish(self, meas: Measurement) -> None:
+        """Stopping has ended and no final approach follows: the run is over."""
+        self.estimate.come_to_rest()
+        self.rests.append((meas.t, meas.pose.copy()))
+        self.final_approach = None
+        self.finished = True
 
     # ------------------------------------------------------------------ the step
     def step(self, meas: Measurement) -> tuple[WheelCommand, StepInfo]:
