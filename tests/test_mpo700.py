@@ -144,6 +144,31 @@ def test_tracks_the_circle_against_the_fake_drive(bus):
     assert_brought_to_rest(commands)
 
 
+def test_a_final_approach_over_the_wire(tmp_path):
+    """The final approach against the fake drive in real time (steering positions, 100 Hz joint states, odometry):
+    with its tolerance set below what the stop lands (0.2 mm / 0.2 mrad), the base at rest after the short line
+    is steered in place to the approach's ICR, rolls onto the final pose and is brought to rest again."""
+    text = edited(shipped_text("robot", "mpo700"),
+                  ("control:\n", "control:\n  approach_distance: 0.0002\n  approach_angle: 0.0002\n"))
+    tight = load_robot(str(write_file(tmp_path, "mpo700-tight.yaml", text)))
+    bus = Bus(tmp_path, tight, "mpo700", "fake_drive")
+    try:
+        bus.start_fake()
+        track = bus.start_track("--trajectory", str(short_line(tmp_path)))
+        assert track.wait(timeout=90) == 0, bus.output("track")
+    finally:
+        bus.close()
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["final_approaches"] >= 1, summary["first_rest"]
+    assert summary["fsm_states"][-6:] == ["Stopping", "NoICR", "Ready", "Starting", "Stopping", "Ready"]
+    print(f"over the wire: rested {1e3 * summary['first_rest']['e_p']:.2f} mm / "
+          f"{1e3 * summary['first_rest']['e_theta']:.2f} mrad off, after {summary['final_approaches']} final "
+          f"approach(es) {1e3 * summary['final']['e_p']:.2f} mm / {1e3 * summary['final']['e_theta']:.2f} mrad")
+    assert summary["singularity"]["steering_flips"] == 0 and summary["bounds"]["violations"] == 0
+    assert summary["final"]["e_p"] <= summary["first_rest"]["e_p"]
+    assert summary["final"]["e_p"] < 0.001 and summary["final"]["e_theta"] < 0.001
+
+
 def test_line_from_parallel_wheels_against_the_fake_drive(bus):
     """Issue 16: the fake drive's wheels stand at 0 rad, 1.54 rad off the line's start configuration. The old
     tracker started along x and chattered (22-309 steering flips, steering rates up to 233 rad/s asked for)."""
