@@ -46,18 +46,13 @@ def integrate_pose(pose: np.ndarray, twist: np.ndarray, h: float) -> np.ndarray:
 def pose_step(x, y, th, c, s, vx, vy, w, h) -> tuple[float, float, float]:
     """integrate_pose in plain floats, with c, s = cos(th), sin(th) given (a search over h reuses them)."""
     phi = w * h
-    sa, ca_ = _arc_coefficients(phi)
+    if abs(phi) < 1e-6:
+        sa, ca_ = 1.0 - phi * phi / 6.0, phi / 2.0
+    else:
+        sa, ca_ = math.sin(phi) / phi, (1.0 - math.cos(phi)) / phi
     dx_b = (sa * vx - ca_ * vy) * h
     dy_b = (ca_ * vx + sa * vy) * h
     return x + c * dx_b - s * dy_b, y + s * dx_b + c * dy_b, th + phi
-
-
-def _arc_coefficients(phi: float) -> tuple[float, float]:
-    """(sin(phi) / phi, (1 - cos(phi)) / phi): the body-frame displacement of a constant twist turning by phi is
-    [[sa, -ca], [ca, sa]] (v_x, v_y) h (their series below 1e-6)."""
-    if abs(phi) < 1e-6:
-        return 1.0 - phi * phi / 6.0, phi / 2.0
-    return math.sin(phi) / phi, (1.0 - math.cos(phi)) / phi
 
 
 def twist_between(pose: np.ndarray, target: np.ndarray) -> np.ndarray:
@@ -68,7 +63,8 @@ def twist_between(pose: np.ndarray, target: np.ndarray) -> np.ndarray:
     c, s = math.cos(th), math.sin(th)
     dx, dy = float(target[0]) - x, float(target[1]) - y
     body = np.array([c * dx + s * dy, -s * dx + c * dy])  # the displacement in the body frame at `pose`
-    sa, ca_ = _arc_coefficients(phi)
+    # the step is linear in (v_x, v_y): body = [[sa, -ca], [ca, sa]] (v_x, v_y), its first column the step of (1, 0, phi)
+    sa, ca_, _ = pose_step(0.0, 0.0, 0.0, 1.0, 0.0, 1.0, 0.0, phi, 1.0)
     vx, vy = np.linalg.solve(np.array([[sa, -ca_], [ca_, sa]]), body)  # sa^2 + ca^2 > 0 for |phi| <= pi
     return np.array([vx, vy, phi])
 
