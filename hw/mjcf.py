@@ -28,8 +28,15 @@ import numpy as np
 
 # Height of the base box and of its centre of mass above the wheel centres [m].
 BASE_HEIGHT = 0.2
-# Frictionless ball supports of a base whose wheels stand on one line [m].
+# Frictionless ball supports of a base whose wheels stand on one line: radius [m], at least this far beside the
+# wheels' midpoint [m], and their contact's time constant [s], softer than the wheels' (0.005 s). With the wheels'
+# stiffness they took 86 % of duo2's weight, and 80 kg 10 cm ahead of the midpoint lifted its rear wheel (the base
+# seesawed on the supports, its wheels slipped and it spun round); softer, they leave the wheels a share. Softer
+# still (0.02-0.05 s) loads the wheels more, and the loaded contact's shorter rolling radius costs the odometry:
+# duo2's true e_p avg on the inward circle grew from +0.7 to +1.3-1.6 mm over the ideal simulator's.
 SUPPORT_RADIUS = 0.02
+SUPPORT_REACH = 0.4
+SUPPORT_TIMECONST = 0.0075
 # Margin of the base box beyond the outermost steering joints [m].
 BASE_MARGIN = 0.05
 
@@ -119,12 +126,12 @@ def build_mjcf(robot, period: float, physics: Physics = Physics()) -> str:
     if np.linalg.matrix_rank(centred, tol=1e-6) < 2:  # the wheels stand on one line: the base would tip over
         u, _, vt = np.linalg.svd(centred)
         across = vt[-1] if centred.any() else np.array([0.0, 1.0])
-        reach = max(0.2, float(np.max(np.abs(centred @ vt[0]))) / 2)
+        reach = max(SUPPORT_REACH, float(np.max(np.abs(centred @ vt[0]))) / 2)
         for k, side in enumerate((1.0, -1.0), start=1):
             px, py = positions.mean(axis=0) + side * reach * across
             supports += f"""
       <geom name="support_{k}" type="sphere" size="{SUPPORT_RADIUS:.12g}" pos="{_vec((px, py, SUPPORT_RADIUS - r))}"
-            contype="2" conaffinity="1" condim="1" priority="1" solref="{_vec(physics.solref)}"
+            contype="2" conaffinity="1" condim="1" priority="1" solref="{_vec((SUPPORT_TIMECONST, physics.solref[1]))}"
             solimp="{_vec(physics.solimp)}" mass="0"/>"""
     payload = ""
     if physics.payload_mass > 0:

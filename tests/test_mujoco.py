@@ -94,6 +94,51 @@ def test_a_robot_on_one_line_of_wheels_stands_and_masses_come_from_the_robot_fil
     assert np.max(np.abs(sim.true_pose())) < 1e-5  # neither tipped over nor crept
 
 
+def floor_loads(sim) -> dict[str, float]:
+    """The normal force [N] on every geom touching the floor."""
+    loads = {}
+    for i in range(sim.data.ncon):
+        force = np.zeros(6)
+        mujoco.mj_contactForce(sim.model, sim.data, i, force)
+        loads[mujoco.mj_id2name(sim.model, mujoco.mjtObj.mjOBJ_GEOM, sim.data.contact[i].geom2)] = float(force[0])
+    return loads
+
+
+@pytest.mark.parametrize("offset", [(0.1, 0.0, 0.0), (0.1, 0.05, 0.2)])
+def test_a_two_wheeled_base_tracks_with_a_payload_ahead_of_its_middle(tmp_path, offset):
+    """duo2's ball supports beside the line of its wheels: stiff ones took 86 % of the weight, and 80 kg 10 cm
+    forward lifted the rear wheel off the floor; the base spun round on the front wheel and ended 2.1 m / 2.6 rad
+    from where its odometry said. Softer and farther out they leave both wheels on the floor."""
+    robot = load_robot("duo2")
+    options = MujocoOptions(payload_mass=80.0, payload_offset=offset)
+    sim = MujocoSim(robot, PERIOD, np.zeros(3), np.full(2, -1.5), options)
+    for _ in range(75):
+        sim.measure()
+        sim.command(WheelCommand.rest(np.full(2, -1.5)))
+    loads = floor_loads(sim)
+    assert sum(loads.values()) == pytest.approx(9.81 * sum(sim.model.body_mass), rel=0.01)
+    assert loads.get("wheel_1", 0.0) > 0 and loads.get("wheel_2", 0.0) > 0
+    result = CliRunner().invoke(app, ["track", "-q", "--target", "mujoco", "--robot", "duo2", "--trajectory",
+                                      "quick-slalom", "--mujoco-payload", "80", "--mujoco-payload-offset",
+                                      *map(str, offset), "--out", str(tmp_path / "run")])
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert result.exit_code == 0, result.output
+    assert summary["final_true"]["e_p"] < 0.01 and summary["tracking_true"]["e_p_avg"] < 0.005
+
+
+def test_a_run_whose_true_pose_ends_off_the_goal_fails_however_well_the_odometry_says_it_ended(tmp_path):
+    """A two-wheeled base with 150 kg 15 cm ahead of its wheels' midpoint rests on its front wheel and the supports
+    (a rigid chassis on supports beside its middle is a seesaw): the rear wheel lifts, the wheels slip and the base
+    turns round while the wheel odometry, which cannot see slip, lands on the goal."""
+    result = CliRunner().invoke(app, ["track", "-q", "--target", "mujoco", "--robot", "duo2", "--trajectory", "line",
+                                      "--mujoco-payload", "150", "--mujoco-payload-offset", "0.15", "0", "0.2",
+                                      "--out", str(tmp_path / "run")])
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["final"]["e_p"] < 0.01 and summary["final_true"]["e_p"] > 0.5
+    assert result.exit_code == 1 and not summary["result"]["ok"]
+    assert any("true pose ended" in why and "slipped" in why for why in summary["result"]["reasons"]), result.output
+
+
 # ------------------------------------------------------------------- rigid-body motion, open loop
 
 
