@@ -159,8 +159,9 @@ def result(summary: dict, tracker: Tracker, log: RunLog) -> dict:
     it ran to its end (not cut short, its log whole)}. A run fails when it
     ended early (log.failure: a watchdog, an interrupt, an error), when its log could not be written in full,
     when the NMPC never had a plan or its plan ran out, when it ended farther from the final pose than
-    control.goal_distance / goal_angle (the pose fed to the controller: the true pose is not known on a robot),
-    when a wheel flipped, or when a command had to be clamped to the limits."""
+    control.goal_distance / goal_angle (the pose fed to the controller; and, on a target that knows it, sim or
+    mujoco, the true pose: on a robot it is not known), when a wheel flipped, or when a command had to be clamped
+    to the limits."""
     from .tracker.fsm import NO_PLAN, NO_PLAN_SAFETY_STOP
 
     ctl = tracker.ctl
@@ -174,12 +175,20 @@ def result(summary: dict, tracker: Tracker, log: RunLog) -> dict:
         reasons.append(f"the NMPC's plan ran out after {summary['solver_failures']} solver failures (Moving ended by "
                        f"{summary[MOVING_ENDED_BY]}): the base was stopped before the end of the trajectory")
     final = summary["final"]
+    off = final["e_p"] > ctl.goal_distance or final["e_theta"] > ctl.goal_angle
     if final["e_p"] > ctl.goal_distance:
         reasons.append(f"it ended {final['e_p']:.3f} m from the final pose (more than control.goal_distance "
                        f"{ctl.goal_distance:g} m)")
     if final["e_theta"] > ctl.goal_angle:
         reasons.append(f"it ended {final['e_theta']:.3f} rad off the final heading (more than control.goal_angle "
                        f"{ctl.goal_angle:g} rad)")
+    truth = summary.get(FINAL_TRUE)
+    if truth is not None and not off and (truth["e_p"] > ctl.goal_distance or truth["e_theta"] > ctl.goal_angle):
+        slip = summary.get("slip_max")
+        reasons.append(f"its true pose ended {truth['e_p']:.3f} m / {truth['e_theta']:.3f} rad from the final pose "
+                       f"(more than control.goal_distance / goal_angle), where the pose fed back said "
+                       f"{final['e_p']:.3f} m / {final['e_theta']:.3f} rad" +
+                       (f": the wheels slipped (up to {slip:.2f} m/s)" if slip is not None and slip > 0.01 else ""))
     flips = summary["singularity"]["steering_flips"]
     if flips:
         reasons.append(f"{flips} steering flip{'s' if flips > 1 else ''} (a wheel commanded more than "
