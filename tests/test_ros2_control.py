@@ -141,8 +141,8 @@ def test_a_three_wheeled_base_turns_and_translates_to_its_end(bus):
     assert lengths(steering) == lengths(drive) == {ROBOT.n}  # never a command of the wrong length
     assert "rejected" not in bus.output("fake") and "non-finite" not in bus.output("fake")
     # Nothing before the first joint state (each spy's own thread stamps arrivals: they may lag one another by a
-    # few GIL switches on a loaded machine; the silence before the robot started is checked above).
-    assert drive.messages[0][0] > states.messages[0][0] - 0.1
+    # few GIL switches on a loaded machine, 0.107 s once in CI; the silence before the robot started is checked above).
+    assert drive.messages[0][0] > states.messages[0][0] - 0.5
     assert_brought_to_rest(bus, drive, steering, states)
 
     # Odometry and /tf at the control rate, in the trajectory's frame; the last pose is the run's.
