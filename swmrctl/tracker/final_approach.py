@@ -30,6 +30,7 @@ class FinalApproach:
     twist: np.ndarray  # the body twist that carries the rest pose onto `target` in unit time
     beta: np.ndarray  # the wheel angles of its ICR, each the branch (mod pi) nearest the wheels' at rest
     target: np.ndarray  # the final pose, or its position with the rest pose's heading (a translation)
+    length: float  # how far the fastest steering joint travels in the move [m]
 
 
 def plan(kinematics: WheelKinematics, pose: np.ndarray, final: np.ndarray, beta: np.ndarray) -> FinalApproach | None:
@@ -38,9 +39,10 @@ def plan(kinematics: WheelKinematics, pose: np.ndarray, final: np.ndarray, beta:
     pose = np.asarray(pose, dtype=float)
     for target in (np.asarray(final, dtype=float), np.array([final[0], final[1], pose[2]], dtype=float)):
         twist = twist_between(pose, target)
-        if kinematics.fastest_joint_speed(twist) <= 0.0 or kinematics.icr_on_joint(twist):
+        length = kinematics.fastest_joint_speed(twist)
+        if length <= 0.0 or kinematics.icr_on_joint(twist):
             continue
-        return FinalApproach(twist, kinematics.steering_for(twist, beta), target)
+        return FinalApproach(twist, kinematics.steering_for(twist, beta), target, length)
     return None
 
 
@@ -67,13 +69,16 @@ def stop_gain(tr, step) -> float | None:
     carry the base past it; None: accelerate on. Whatever the pose says (wheels that do not follow, a slipping
     base), the base is never sped up beyond twice what the planned move needs (the fastest joint travels L in it:
     k_stop L + stop_speed), nor a drive beyond half its bound: it stops there."""
-    twist = tr.estimate.twist(tr.held_beta[0])
-    k_min = tr.planner.bounded_k_stop(twist)
-    gain, _ = tr.planner.landing(step.meas.pose, twist, k_min)
-    length = tr.kinematics.fastest_joint_speed(tr.final_approach.twist)
-    needed = tr.ctl.k_stop * length + tr.ctl.stop_speed
-    fast = tr.kinematics.fastest_joint_speed(twist) >= 2.0 * needed or tr.planner.fastest_drive(twist) >= 0.5 * tr.drive_hi
-    return gain if gain > k_min or fast else None
+    if not step.gain_asked:
+        step.gain_asked = True
+        twist = tr.estimate.twist(tr.held_beta[0])
+        k_min = tr.planner.bounded_k_stop(twist)
+        gain, _ = tr.planner.landing(step.meas.pose, twist, k_min)
+        needed = tr.ctl.k_stop * tr.final_approach.length + tr.ctl.stop_speed
+        fast = (tr.kinematics.fastest_joint_speed(twist) >= 2.0 * needed
+                or tr.planner.fastest_drive(twist) >= 0.5 * tr.drive_hi)
+        step.approach_gain = gain if gain > k_min or fast else None
+    return step.approach_gain
 
 
 def begin(tr, step) -> None:
@@ -96,7 +101,7 @@ def start(tr, step) -> None:
     v1 = tr.kinematics.v1s(move.twist, move.beta[0])  # not 0: the ICR is on no steering joint
     tr.kappa = float(move.twist[2] / v1)
     tr.a_sign = 1.0 if v1 > 0 else -1.0
-    tr.start_accel = tr.ctl.a_init * abs(v1) / tr.kinematics.fastest_joint_speed(move.twist)
+    tr.start_accel = tr.ctl.a_init * abs(v1) / move.length
 
 
 def stop(tr, step) -> None:

@@ -58,9 +58,13 @@ class Step:
     prepared: Any = None  # the NMPC's PreparedStep
     stop: Any = None  # the stop planner's StopDecision, or None
     result: Any = None  # the backend's NmpcResult
-    # at rest after Stopping: the final approach's move (final_approach.wanted), once asked
+    at_rest: bool | None = None  # Stopping: every joint below stop_speed (asked by two rules; None: not yet)
+    # the final approach's questions, each asked once per step: at rest after Stopping, its move
+    # (final_approach.wanted); in its Starting, the gain to stop with (final_approach.stop_gain)
     approach_asked: bool = False
     approach: Any = None
+    gain_asked: bool = False
+    approach_gain: float | None = None
 
 
 @dataclass
@@ -149,8 +153,10 @@ def _no_plan_left(tr, step: Step) -> bool:
 
 
 def _at_rest(tr, step: Step) -> bool:
-    """Every joint below stop_speed, from Stopping's second step on."""
-    return tr.stopping_steps > 0 and bool(np.max(np.abs(tr.open_loop_speeds())) < tr.ctl.stop_speed)
+    """Every joint below stop_speed, from Stopping's second step on (asked once per step)."""
+    if step.at_rest is None:
+        step.at_rest = tr.stopping_steps > 0 and bool(np.max(np.abs(tr.open_loop_speeds())) < tr.ctl.stop_speed)
+    return step.at_rest
 
 
 def _at_rest_off_goal(tr, step: Step) -> bool:
