@@ -34,6 +34,17 @@ class LoopWatch:
         self._step_measured = True
         return last is None
 
+    def check_receiving(self) -> None:
+        """After a step's measurement took in the joint states: raise ControlLoopStalled if the loop stalled while
+        it did. The samples that came meanwhile are still in the reader's queue (its thread stopped with the loop),
+        so the newest one taken is as old as the stall: the joint-state watchdog would blame the robot."""
+        if self._last_measure is not None:
+            late = time.monotonic() - self._last_measure
+            if late > self.control_overrun:
+                raise ControlLoopStalled(
+                    f"the control loop stalled: {late:.3f} s while a step took in the joint states "
+                    f"(more than hardware.control_overrun {self.control_overrun:g} s late)")
+
     def check_command(self) -> None:
         """Before a command goes out: raise ControlLoopStalled if it comes too late after its step's measurement."""
         if self._commanded and self._step_measured and self._last_measure is not None:

@@ -204,6 +204,8 @@ class RosTarget(Target):
             # The first step: the odometry was not used until now, so the time since connecting is no gap.
             self.intake.stamps.resume()
         self._receive()
+        if not self.dry_run:
+            self.loop.check_receiving()
         self.intake.check()
         # A dry run sends nothing, so it may look at a robot whose e-stop is pressed (describe shows it).
         reason = None if self.dry_run else (self._stop_reason() or self.emergency_silence.reason(self.emergency_topic))

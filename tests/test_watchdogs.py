@@ -6,6 +6,7 @@ and every way to stop.
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import os
@@ -18,8 +19,12 @@ pytest.importorskip("cyclonedds")
 
 from dds_bus import Bus, quarter_turn, wait_until  # noqa: E402  (sets CYCLONEDDS_URI)
 
+from hw.mpo700 import Mpo700  # noqa: E402
 from hw.ros_types import Float64MultiArray, JointState, JointTrajectory, Odometry  # noqa: E402
+from swmrctl.app import build_scenario  # noqa: E402
 from swmrctl.config import load_robot  # noqa: E402
+from swmrctl.errors import RunFailed  # noqa: E402
+from swmrctl.run import run_loop  # noqa: E402
 
 from conftest import edited, shipped_text, write_file  # noqa: E402
 from test_mpo700 import ROBOT as MPO700, bus, drive_velocities, moving  # noqa: E402,F401  (bus: the fixture)
@@ -154,6 +159,36 @@ def test_a_stalled_control_loop_brings_the_robot_to_rest(bus):
                    "(more than hardware.control_overrun 0.1 s late)", "brought to rest")
     after = [msg for at, msg in commands.messages if at > resumed]
     assert after and all(drive_velocities(msg) == [0.0] * MPO700.n for msg in after)
+
+
+def test_a_stall_while_the_joint_states_are_taken_in_is_the_loops(bus, monkeypatch):
+    """CI: SIGSTOP landed while a step took in the joint states; the samples that came meanwhile waited in the
+    stopped reader, the newest one taken was 0.32 s old, and the run blamed the robot's joint states. The stall
+    is ours: reported as the control loop's, and the robot brought to rest."""
+    commands = bus.spy("joint_trajectory", JointTrajectory)
+    bus.start_fake()
+    scenario = build_scenario("mpo700", "circle-tangent", "clarabel-rti")
+    target = Mpo700(scenario.robot, scenario.reference.start_pose(), bus.ros)
+    receive, steps, resumed = target._receive, itertools.count(), []
+
+    def stalled_receive():
+        receive()  # taken in; then the process stops before the watchdogs look
+        if next(steps) == 150:
+            time.sleep(0.3)
+            resumed.append(time.monotonic())
+
+    monkeypatch.setattr(target, "_receive", stalled_receive)
+    try:
+        with pytest.raises(RunFailed, match="ControlLoopStalled during the run: the control loop stalled: "
+                                            r"0\.3\d\d s while a step took in the joint states"):
+            run_loop(scenario.tracker, target, 60.0, realtime=True)
+    finally:
+        target.close()
+    wait_until(lambda: len(commands.messages) >= 150, 5)
+    assert moving(commands)
+    after = [msg for at, msg in commands.messages if at > resumed[0]]
+    assert after and all(drive_velocities(msg) == [0.0] * MPO700.n for msg in after)
+    assert_brought_to_rest(commands)
 
 
 # --------------------------------------------------------------------------------------- every way to stop
