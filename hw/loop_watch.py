@@ -35,9 +35,10 @@ class LoopWatch:
         return last is None
 
     def check_receiving(self) -> None:
-        """After a step's measurement took in the joint states: raise ControlLoopStalled if the loop stalled while
-        it did. The samples that came meanwhile are still in the reader's queue (its thread stopped with the loop),
-        so the newest one taken is as old as the stall: the joint-state watchdog would blame the robot."""
+        """A watchdog on the joint states tripped during a step's measurement: raise ControlLoopStalled instead if
+        the loop stalled since the step began. The samples that came meanwhile are still in the reader's queue
+        (its thread stopped with the loop), so the newest one taken is as old as the stall: the joint-state
+        watchdog would blame the robot for a pause of swmrctl's own."""
         if self._last_measure is not None:
             late = time.monotonic() - self._last_measure
             if late > self.control_overrun:

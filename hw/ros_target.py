@@ -204,9 +204,12 @@ class RosTarget(Target):
             # The first step: the odometry was not used until now, so the time since connecting is no gap.
             self.intake.stamps.resume()
         self._receive()
-        if not self.dry_run:
-            self.loop.check_receiving()
-        self.intake.check()
+        try:
+            self.intake.check()
+        except JointStatesLost:
+            if not self.dry_run:
+                self.loop.check_receiving()  # a stall of our own explains it
+            raise
         # A dry run sends nothing, so it may look at a robot whose e-stop is pressed (describe shows it).
         reason = None if self.dry_run else (self._stop_reason() or self.emergency_silence.reason(self.emergency_topic))
         if reason is not None:
