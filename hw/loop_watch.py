@@ -39,23 +39,22 @@ class LoopWatch:
         the loop stalled since the step began. The samples that came meanwhile are still in the reader's queue
         (its thread stopped with the loop), so the newest one taken is as old as the stall: the joint-state
         watchdog would blame the robot for a pause of swmrctl's own."""
+        self._check_since_measure("while a step took in the joint states")
+
+    def check_command(self) -> None:
+        """Before a command goes out: raise ControlLoopStalled if it comes too late after its step's measurement."""
+        if self._commanded and self._step_measured:
+            # A stall between this step's measurement and its command (SIGSTOP mid-step) would otherwise send
+            # a command made for a robot that has since stopped: the loop's check at the next step is too late.
+            # (Not at the first command: the first control step may do one-off work, and nothing moves yet.)
+            self._check_since_measure("between a step's measurement and its command")
+
+    def _check_since_measure(self, where: str) -> None:
         if self._last_measure is not None:
             late = time.monotonic() - self._last_measure
             if late > self.control_overrun:
                 raise ControlLoopStalled(
-                    f"the control loop stalled: {late:.3f} s while a step took in the joint states "
-                    f"(more than hardware.control_overrun {self.control_overrun:g} s late)")
-
-    def check_command(self) -> None:
-        """Before a command goes out: raise ControlLoopStalled if it comes too late after its step's measurement."""
-        if self._commanded and self._step_measured and self._last_measure is not None:
-            # A stall between this step's measurement and its command (SIGSTOP mid-step) would otherwise send
-            # a command made for a robot that has since stopped: the loop's check at the next step is too late.
-            # (Not at the first command: the first control step may do one-off work, and nothing moves yet.)
-            late = time.monotonic() - self._last_measure
-            if late > self.control_overrun:
-                raise ControlLoopStalled(
-                    f"the control loop stalled: {late:.3f} s between a step's measurement and its command "
+                    f"the control loop stalled: {late:.3f} s {where} "
                     f"(more than hardware.control_overrun {self.control_overrun:g} s late)")
 
     def commanded(self, sent: bool) -> None:

@@ -83,8 +83,7 @@ def stop_gain(tr, step) -> float | None:
 
 def begin(tr, step) -> None:
     """At rest off the final pose -> NoICR: the wheels are steered to the move's ICR."""
-    tr.estimate.come_to_rest()
-    tr.rests.append((step.meas.t, step.meas.pose.copy()))
+    tr.came_to_rest(step.meas)
     tr.final_approach = move = wanted(tr, step)
     tr.approaches += 1
     tr.noicr_target, tr.landed = move.beta, False

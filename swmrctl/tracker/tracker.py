@@ -202,10 +202,14 @@ class Tracker:
         self.stop_rest = self.planner.rest_pose(step.meas.pose, self.estimate.twist(self.held_beta[0]), gain)
         self.stopping_steps = 0  # the exit rule is asked from the next step on
 
-    def finish(self, meas: Measurement) -> None:
-        """Stopping has ended and no final approach follows: the run is over."""
+    def came_to_rest(self, meas: Measurement) -> None:
+        """Stopping has ended at this step: the estimate at rest, the rest pose kept (rests)."""
         self.estimate.come_to_rest()
         self.rests.append((meas.t, meas.pose.copy()))
+
+    def finish(self, meas: Measurement) -> None:
+        """Stopping has ended and no final approach follows: the run is over."""
+        self.came_to_rest(meas)
         self.final_approach = None
         self.finished = True
 
