@@ -12,7 +12,7 @@ case "${1:-}" in
   "") $py -m pip install -q -e . ;;
   test)
     # Every backend and driver, so that no test is skipped for want of a package.
-    $py -m pip install -q -e ".[test,cvxpy,acados,mpo700,mujoco]"
+    $py -m pip install -q -e ".[test,cvxpy,acados,mpo700,mujoco,record]"
     # comma-deps-acados installs a cut-down casadi (no IPOPT) over the real one: put it back.
     $py -m solvers.acados_setup
     # The ROS 2 interop test's real rclpy node lives in a venv of its own (.venv-ros).
