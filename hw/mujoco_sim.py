@@ -27,8 +27,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from swmrctl.estimation import WheelOdometry
-from swmrctl.interfaces import Measurement, Target, TargetUnavailable, WheelCommand
+from swmrctl.interfaces import Measurement, Target, TargetOptionError, TargetUnavailable, WheelCommand
 from swmrctl.kinematics import WheelKinematics
+
+from .sim import check_non_negative
 
 from .mjcf import Physics, build_mjcf, start_qpos
 
@@ -54,6 +56,20 @@ class MujocoOptions:
     noise_steering: float = 0.0  # rad, to each measured steering angle
     noise_drive: float = 0.0  # m/s, to each measured driving velocity
     seed: int = 0
+
+    def checked(self) -> MujocoOptions:
+        """These options, or TargetOptionError naming the field out of range."""
+        if self.steering not in STEERING_MODES:
+            raise TargetOptionError("steering", f"must be one of {', '.join(STEERING_MODES)}, got '{self.steering}'")
+        if self.pose not in POSE_SOURCES:
+            raise TargetOptionError("pose", f"must be one of {', '.join(POSE_SOURCES)}, got '{self.pose}'")
+        if not (np.isfinite(self.friction) and self.friction > 0):
+            raise TargetOptionError("friction", f"must be a finite number > 0, got {self.friction}")
+        check_non_negative(self, ("torsion", "payload_mass", "noise_position", "noise_heading", "noise_steering",
+                                  "noise_drive", "latency_steps"))
+        if not all(np.isfinite(self.payload_offset)):
+            raise TargetOptionError("payload_offset", f"must be three finite numbers, got {self.payload_offset}")
+        return self
 
     def physics(self) -> Physics:
         """The model's settings with these options' contact and payload."""
@@ -234,8 +250,17 @@ class MujocoSim(Target):
         self.physics_seconds += time.perf_counter() - start
         self.physics_cpu_seconds += time.thread_time() - cpu
 
+    @classmethod
+    def for_run(cls, robot, pose, beta, options: MujocoOptions) -> MujocoSim:
+        return cls(robot, 1.0 / robot.control.rate_hz, pose, beta, options)
+
     def bring_to_rest(self, beta: np.ndarray) -> None:
         self.command(WheelCommand.rest(beta))
+
+    def physics_summary(self) -> dict:
+        """The summary's `physics`: integration steps per control period, how much faster than real time."""
+        return {"steps_per_period": self.substeps, "speed_factor": self.speed_factor,
+                "cpu_speed_factor": self.cpu_speed_factor}
 
     @property
     def speed_factor(self) -> float:

@@ -65,6 +65,11 @@ class RosTarget(Target):
     interface = ""  # the hardware.interface this target drives
     driver = ""  # what answers on the robot's side, for messages
 
+    @classmethod
+    def for_run(cls, robot: RobotConfig, pose, beta, options: RosOptions) -> RosTarget:
+        """Odometry starts at `pose`: the robot is to stand there; `beta` is what its wheels measure."""
+        return cls(robot, pose, options)
+
     def __init__(self, robot: RobotConfig, start_pose, ros: RosOptions = RosOptions()):
         hw = robot.hardware
         namespace, domain_id, dry_run = ros.namespace, ros.domain_id or 0, ros.dry_run
@@ -77,6 +82,7 @@ class RosTarget(Target):
                 f"robot file {robot.source} has hardware.interface {hw.interface}: target {self.name} drives a "
                 f"robot of interface {self.interface} (see {EXAMPLES[self.interface]})", bad_input=True)
         self.hardware = hw
+        self.options = ros  # for the run's provenance
         self.n = robot.n
         self.period = 1.0 / robot.control.rate_hz
         self.dry_run = dry_run

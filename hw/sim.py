@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from swmrctl.estimation import WheelOdometry
-from swmrctl.interfaces import Bounds, Measurement, Target, WheelCommand
+from swmrctl.interfaces import Bounds, Measurement, Target, TargetOptionError, WheelCommand
 from swmrctl.kinematics import WheelKinematics, integrate_pose
 
 
@@ -36,6 +36,12 @@ class SimOptions:
     seed: int = 0
     substeps: int = 0  # integration substeps per period; 0: 1 when ideal, 10 with lag
 
+    def checked(self) -> SimOptions:
+        """These options, or TargetOptionError for a lag, latency or noise that is not a finite number >= 0."""
+        check_non_negative(self, ("steer_lag", "drive_lag", "noise_position", "noise_heading", "noise_steering",
+                                  "noise_drive", "latency_steps"))
+        return self
+
     @property
     def ideal(self) -> bool:
         return self.steer_lag == 0 and self.drive_lag == 0
@@ -43,6 +49,14 @@ class SimOptions:
     @property
     def noisy(self) -> bool:
         return any((self.noise_position, self.noise_heading, self.noise_steering, self.noise_drive))
+
+
+def check_non_negative(options, names) -> None:
+    """TargetOptionError for the first of the fields `names` of `options` that is not a finite number >= 0."""
+    for name in names:
+        value = getattr(options, name)
+        if not np.isfinite(value) or value < 0:
+            raise TargetOptionError(name, f"must be a finite number >= 0, got {value}")
 
 
 class Simulator(Target):
@@ -66,6 +80,11 @@ class Simulator(Target):
         self._rng = np.random.default_rng(options.seed)
         self.substeps = options.substeps or (1 if options.ideal else 10)
         self.odometry = WheelOdometry(kinematics, self.pose) if options.noisy else None
+
+    @classmethod
+    def for_run(cls, robot, pose, beta, options: SimOptions) -> Simulator:
+        return cls(WheelKinematics(robot.positions, robot.caster_offset), robot.bounds, 1.0 / robot.control.rate_hz,
+                   pose, beta, options)
 
     def measure(self) -> Measurement:
         if self.odometry is None:

@@ -21,6 +21,7 @@ class BackendInfo:
     extra: str | None  # pip extra of swmrctl that installs it (None: always installed)
     description: str
     imports: str | None = None  # the module the package provides, when its name differs
+    setup: str | None = None  # a step after `pip install` (swmrctl.interfaces.install_hint)
 
     def installed(self) -> bool:
         try:
@@ -58,7 +59,7 @@ BACKENDS: dict[str, BackendInfo] = {
         BackendInfo(
             "acados-rti", "RTI", "acados_rti", "AcadosRti", "comma-deps-acados", "acados",
             "the paper's solver: acados SQP_RTI with HPIPM, generated C code compiled once per OCP and cached",
-            imports="acados",
+            imports="acados", setup="python -m solvers.acados_setup",
         ),
     ]
 }
@@ -93,7 +94,9 @@ def get(name: str, horizon: int | None = None) -> BackendInfo:
         raise BackendUnavailable(f"unknown solver '{name}'; available: {', '.join(names())}")
     info = BACKENDS[name]
     if not info.installed():
-        hint = f"pip install 'swmrctl[{info.extra}]'" if info.extra else f"pip install {info.package}"
+        from swmrctl.interfaces import install_hint
+
+        hint = install_hint(info.extra, info.setup, info.package)
         raise BackendUnavailable(f"solver '{name}' needs the package {info.package}, which is not installed: {hint}")
     return info
 

@@ -5,9 +5,8 @@ Bad input raises BadInput, a failed run RunFailed (swmrctl.errors); the command 
 
 from __future__ import annotations
 
-import os
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -37,21 +36,13 @@ class TrackOptions:
     robot: str  # robot file or shipped name
     trajectory: str  # trajectory file or shipped name
     solver: str  # NMPC backend, or `auto`
-    target: str  # one of TARGETS
+    target: str  # one of hw.targets.TARGETS
     out: Path | None = None  # run folder (None: a new folder under runs/)
     force: bool = False  # replace `out` whole if it is an existing run folder
     report: bool = False  # write the report into OUT/report afterwards
     quiet: bool = False  # no progress bar, no table
     controller: str = "nmpc"  # who is in charge in Moving: one of baselines.CONTROLLERS
     without: tuple[str, ...] = ()  # FSM states removed (ablations): starting, stopping
-
-
-TARGETS = ("sim", "mujoco", "mpo700", "ros2-control")
-
-# The simulator's options that must be finite and >= 0, by the command line's flag, in the order they are checked.
-_SIM_FLAGS = {"steer_lag": "--steer-lag", "drive_lag": "--drive-lag", "noise_position": "--noise-position",
-              "noise_heading": "--noise-heading", "noise_steering": "--noise-steering",
-              "noise_drive": "--noise-drive", "latency_steps": "--latency"}
 
 
 @dataclass
@@ -105,54 +96,33 @@ def build_scenario(robot_ref, trajectory_ref, solver: str, *, controller: str = 
     return Scenario(robot, traj, reference, controller_parts, tracker, pose, beta)
 
 
-def make_target(name: str, scenario: Scenario, *, sim: SimOptions | None = None,
+def make_target(name: str, scenario: Scenario, options=None, *, sim: SimOptions | None = None,
                 mujoco: MujocoOptions | None = None, ros: RosOptions | None = None) -> Target:
-    """The target `name` for the scenario: `sim` takes the simulator's options, `mujoco` the physics simulator's,
-    a real robot the ROS ones."""
-    from .kinematics import WheelKinematics
+    """The target `name` of hw.targets for the scenario, with `options` (or whichever of sim / mujoco / ros is of
+    its options class; none: the defaults). A ROS target starts at the reference's start (the robot is to stand
+    there), a simulator at the scenario's start. Raises TargetUnavailable when its package is missing."""
+    from hw import targets
 
-    robot = scenario.robot
-    if name == "sim":
-        from hw.sim import SimOptions, Simulator
-
-        return Simulator(
-            WheelKinematics(robot.positions, robot.caster_offset), robot.bounds, 1.0 / robot.control.rate_hz,
-            scenario.start_pose, scenario.start_beta, sim or SimOptions(),
-        )
-    if name == "mujoco":
-        from hw.mujoco_sim import MujocoOptions, MujocoSim
-
-        return MujocoSim(robot, 1.0 / robot.control.rate_hz, scenario.start_pose, scenario.start_beta,
-                         mujoco or MujocoOptions())
-    if name in ("mpo700", "ros2-control"):
-        import importlib.util
-
-        from hw.ros_options import RosOptions
-
-        from .interfaces import TargetUnavailable
-
-        if importlib.util.find_spec("cyclonedds") is None:
-            raise TargetUnavailable(
-                f"target '{name}' needs the package cyclonedds; install it with: pip install 'swmrctl[mpo700]'",
-                bad_input=True,
-            )
-        if name == "mpo700":
-            from hw.mpo700 import Mpo700 as RosTarget
-        else:
-            from hw.ros2_control import Ros2Control as RosTarget
-
-        # Odometry starts at the reference's start: the robot is to stand there.
-        return RosTarget(robot, scenario.reference.start_pose(), ros or RosOptions())
-    raise LookupError(name)
+    info = targets.get(name)
+    cls = info.target_class()
+    options_class = info.options_class()
+    given = next((o for o in (options, sim, mujoco, ros) if isinstance(o, options_class)), None) or options_class()
+    pose = scenario.reference.start_pose() if info.ros else scenario.start_pose
+    return cls.for_run(scenario.robot, pose, scenario.start_beta, given)
 
 
 def execute(scenario: Scenario, target: Target, solver: str, target_name: str, progress=None, *,
-            sink: LogSink | None = None, keep_rows: bool = False) -> tuple[RunLog, dict]:
+            sink: LogSink | None = None, keep_rows: bool = False, options: dict | None = None) -> tuple[RunLog, dict]:
     """Run to rest, every step into `sink` (closed at the end); returns (log, summary), the summary's `result`
     saying whether the run tracked the trajectory. Raises LoopFailed (the robot brought to rest), with the log
-    and the summary of the steps so far. keep_rows: keep every step's objects in log.rows."""
+    and the summary of the steps so far. keep_rows: keep every step's objects in log.rows. options: the
+    command's options, for the summary's `provenance` (swmrctl.provenance)."""
+    from .log_schema import deadline_misses
+    from .provenance import provenance
     from .run import LoopFailed, run_loop
     from .run_summary import summarize
+
+    started = time.time()
 
     tr = scenario.tracker
     max_duration = scenario.reference.duration + tr.ctl.overrun + 60.0
@@ -176,10 +146,12 @@ def execute(scenario: Scenario, target: Target, solver: str, target_name: str, p
     if used not in (solver, "none"):
         meta["solver_requested"] = solver
     summary = summarize(log, tr, meta)
-    if hasattr(target, "speed_factor") and len(log):  # a physics simulator: how much faster than real time
-        summary["physics"] = {"steps_per_period": target.substeps, "speed_factor": target.speed_factor,
-                              "cpu_speed_factor": target.cpu_speed_factor,
-                              "run_speed_factor": summary["duration_s"] / wall}
+    if "timing" in summary:  # steps longer than the control period (log_schema.deadline_misses)
+        summary["timing"]["deadline_misses"] = deadline_misses(log.steps["step_ms"], tr.period)
+    summary["provenance"] = provenance(options, target, scenario.controller.backend.name, started)
+    physics = target.physics_summary()
+    if physics is not None and len(log):  # a physics simulator: how much faster than real time
+        summary["physics"] = {**physics, "run_speed_factor": summary["duration_s"] / wall}
     if failed is not None:
         failed.summary = summary
         raise failed
@@ -187,7 +159,7 @@ def execute(scenario: Scenario, target: Target, solver: str, target_name: str, p
 
 
 def run_into(folder: RunFolder, scenario: Scenario, target: Target, solver: str, target_name: str, progress=None,
-             keep_rows: bool = False) -> tuple[RunLog, dict]:
+             keep_rows: bool = False, options: dict | None = None) -> tuple[RunLog, dict]:
     """`execute` into a checked run folder, which is written whether the run succeeds or fails: the input copies,
     log.csv as the run goes, summary.json. Raises BadInput (the folder cannot be prepared; nothing moved) or
     RunFailed (the robot brought to rest; the folder written)."""
@@ -204,7 +176,8 @@ def run_into(folder: RunFolder, scenario: Scenario, target: Target, solver: str,
 
     sink = folder.start(inputs, scenario.robot.n, icr=partial(icr_world, scenario.tracker))
     try:
-        log, summary = execute(scenario, target, solver, target_name, progress, sink=sink, keep_rows=keep_rows)
+        log, summary = execute(scenario, target, solver, target_name, progress, sink=sink, keep_rows=keep_rows,
+                               options=options)
     except LoopFailed as exc:
         folder.finish(exc.summary)
         raise (Interrupted if exc.interrupted else RunFailed)(f"{exc}; the run folder is {folder.path}") from None
@@ -219,21 +192,21 @@ def controller_meta(tracker: Tracker) -> dict:
     return {"controller": tracker.moving, "without": sorted(tracker.without), "fsm_rules": differences(tracker.rules)}
 
 
-def track_command(opts: TrackOptions, *, sim: SimOptions, ros: RosOptions,
-                  mujoco: MujocoOptions | None = None) -> None:
-    """`swmrctl track`; raises BadInput or RunFailed."""
+def track_command(opts: TrackOptions, target_values: dict | None = None) -> None:
+    """`swmrctl track`; `target_values`: the targets' command-line options (hw.targets.TARGET_OPTIONS, by name;
+    absent: the default). Raises BadInput or RunFailed."""
+    from hw import targets
+
     from .config import ConfigError
 
     import solvers
 
-    if opts.target not in TARGETS:
-        raise BadInput(f"unknown target '{opts.target}'; choose one of: {', '.join(TARGETS)}")
-    for field_name, flag in _SIM_FLAGS.items():
-        value = getattr(sim, field_name)
-        if not np.isfinite(value) or value < 0:
-            raise BadInput(f"{flag} must be a finite number >= 0, got {value}")
-    ros = _checked_ros_options(opts.target, ros)
-    mujoco = _checked_mujoco_options(opts.target, sim, mujoco)
+    target_values = dict(target_values or {})
+    try:
+        info = targets.get(opts.target)
+        options = targets.target_options(opts.target, target_values)
+    except (LookupError, ValueError) as exc:
+        raise BadInput(str(exc)) from None
     check_controller(opts.controller, opts.without)
     try:
         scenario = build_scenario(opts.robot, opts.trajectory, opts.solver, controller=opts.controller,
@@ -242,13 +215,12 @@ def track_command(opts: TrackOptions, *, sim: SimOptions, ros: RosOptions,
         raise BadInput(str(exc)) from exc
     from .interfaces import TargetUnavailable
 
-    if opts.target in ("mpo700", "ros2-control") and (scenario.trajectory.start_pose is not None
-                                 or scenario.trajectory.start_steering is not None):
+    if info.ros and (scenario.trajectory.start_pose is not None or scenario.trajectory.start_steering is not None):
         _warn("start_pose and start_steering of the trajectory file are ignored on a real robot: "
               "the run starts where the robot stands, with its wheels as they are")
-    folder = None if ros.dry_run else _run_folder(opts, scenario)  # checked before anything moves
+    folder = None if getattr(options, "dry_run", False) else _run_folder(opts, scenario)  # checked before anything moves
     try:
-        target = make_target(opts.target, scenario, sim=sim, mujoco=mujoco, ros=ros)
+        target = make_target(opts.target, scenario, options)
     except BaseException as exc:
         if folder is not None:
             folder.abandon()  # nothing ran: no folder of it is left
@@ -263,11 +235,13 @@ def track_command(opts: TrackOptions, *, sim: SimOptions, ros: RosOptions,
         finally:
             target.close()
         return
+    given = {**{key: str(value) if isinstance(value, Path) else value for key, value in vars(opts).items()},
+             **target_values}
     try:
         if opts.quiet:
-            _, summary = run_into(folder, scenario, target, opts.solver, opts.target)
+            _, summary = run_into(folder, scenario, target, opts.solver, opts.target, options=given)
         else:
-            _, summary = _with_progress(folder, scenario, target, opts)
+            _, summary = _with_progress(folder, scenario, target, opts, given)
     finally:
         target.close()
     out = folder.path
@@ -291,7 +265,8 @@ def _run_folder(opts: TrackOptions, scenario: Scenario) -> RunFolder:
     if opts.force and opts.out is None:
         raise BadInput("--force replaces the run folder that --out names; without --out every run gets a new one")
     if opts.out is None:
-        folder = RunFolder(new_run_dir(Path("runs"), scenario.robot.name, scenario.trajectory.name, opts.solver))
+        folder = RunFolder(new_run_dir(Path("runs"), scenario.robot.name, scenario.trajectory.name, opts.solver,
+                                       opts.target))
     else:
         folder = RunFolder(opts.out, replace=opts.force, what=f"--out {opts.out}")
     folder.check()
@@ -307,61 +282,6 @@ def _show(summary: dict, out: Path) -> None:
         print(f"physics: {ph['speed_factor']:.0f}x real time ({ph['cpu_speed_factor']:.0f}x in processor time; "
               f"{ph['steps_per_period']} steps per control period); the whole run with the controller: "
               f"{ph['run_speed_factor']:.0f}x")
-
-
-def _checked_ros_options(target: str, ros: RosOptions) -> RosOptions:
-    """Options of a real robot: only with one, and valid; with the domain id resolved (given, $ROS_DOMAIN_ID, 0)."""
-    from .config import ros_name_problem
-
-    if target not in ("mpo700", "ros2-control"):
-        for flag, given in [("--namespace", ros.namespace is not None), ("--domain-id", ros.domain_id is not None),
-                            ("--dry-run", ros.dry_run)]:
-            if given:
-                raise BadInput(f"{flag} applies to a real robot (--target mpo700 or ros2-control), not to the simulator")
-        return ros
-    if ros.namespace is not None and ros_name_problem(ros.namespace, namespace=True):
-        raise BadInput(f"--namespace {ros_name_problem(ros.namespace, namespace=True)}")
-    if ros.domain_id is None:
-        env = os.environ.get("ROS_DOMAIN_ID", "").strip()
-        if env and not env.isdigit():
-            raise BadInput(f"ROS_DOMAIN_ID must be a whole number, got '{env}'")
-        ros = replace(ros, domain_id=int(env) if env else 0)
-    if not 0 <= ros.domain_id <= 232:  # the largest domain whose RTPS ports fit in 16 bits
-        raise BadInput(f"--domain-id must be in 0..232, got {ros.domain_id}")
-    return ros
-
-
-def _checked_mujoco_options(target: str, sim: SimOptions, mujoco: MujocoOptions | None) -> MujocoOptions | None:
-    """Options of the physics simulator: only with it, and valid; with the latency, the measurement noise and the
-    seed the command line gives both simulators (SimOptions') filled in. None for another target."""
-    from hw.mujoco_sim import POSE_SOURCES, STEERING_MODES, MujocoOptions
-
-    given = mujoco or MujocoOptions()
-    if target != "mujoco":
-        default = MujocoOptions()
-        for flag, key in [("--mujoco-steering", "steering"), ("--mujoco-pose", "pose"),
-                          ("--mujoco-friction", "friction"), ("--mujoco-torsion", "torsion"),
-                          ("--mujoco-payload", "payload_mass"), ("--mujoco-payload-offset", "payload_offset")]:
-            if tuple(np.atleast_1d(getattr(given, key))) != tuple(np.atleast_1d(getattr(default, key))):
-                raise BadInput(f"{flag} applies to the physics simulator (--target mujoco)")
-        return None
-    for flag, value in [("--steer-lag", sim.steer_lag), ("--drive-lag", sim.drive_lag)]:
-        if value:
-            raise BadInput(f"{flag} applies to --target sim: in --target mujoco the servos have their own dynamics")
-    if given.steering not in STEERING_MODES:
-        raise BadInput(f"--mujoco-steering must be one of {', '.join(STEERING_MODES)}, got '{given.steering}'")
-    if given.pose not in POSE_SOURCES:
-        raise BadInput(f"--mujoco-pose must be one of {', '.join(POSE_SOURCES)}, got '{given.pose}'")
-    if not (np.isfinite(given.friction) and given.friction > 0):
-        raise BadInput(f"--mujoco-friction must be a finite number > 0, got {given.friction}")
-    for flag, value in [("--mujoco-torsion", given.torsion), ("--mujoco-payload", given.payload_mass)]:
-        if not (np.isfinite(value) and value >= 0):
-            raise BadInput(f"{flag} must be a finite number >= 0, got {value}")
-    if not all(np.isfinite(given.payload_offset)):
-        raise BadInput(f"--mujoco-payload-offset must be three finite numbers, got {given.payload_offset}")
-    return replace(given, latency_steps=sim.latency_steps, noise_position=sim.noise_position,
-                   noise_heading=sim.noise_heading, noise_steering=sim.noise_steering, noise_drive=sim.noise_drive,
-                   seed=sim.seed)
 
 
 def _warn(message: str) -> None:
@@ -381,7 +301,8 @@ def _dry_run(scenario: Scenario, target: Target) -> None:
     print(target.describe(meas, cmd, info.state.value))
 
 
-def _with_progress(folder: RunFolder, scenario: Scenario, target: Target, opts: TrackOptions) -> tuple[RunLog, dict]:
+def _with_progress(folder: RunFolder, scenario: Scenario, target: Target, opts: TrackOptions,
+                   given: dict) -> tuple[RunLog, dict]:
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     total = scenario.reference.duration
@@ -395,4 +316,4 @@ def _with_progress(folder: RunFolder, scenario: Scenario, target: Target, opts: 
         def on_step(t, state):
             bar.update(task, completed=min(total, tr.reference_time(t)), state=state.value)
 
-        return run_into(folder, scenario, target, opts.solver, opts.target, progress=on_step)
+        return run_into(folder, scenario, target, opts.solver, opts.target, progress=on_step, options=given)

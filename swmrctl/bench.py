@@ -20,6 +20,7 @@ import time
 
 import numpy as np
 
+from .defaults import ROBOT, TRAJECTORY
 from .errors import BadInput
 
 
@@ -188,7 +189,7 @@ def _robot_file(folder, robot: str, wheels: int, horizon: int):
 SCALING_SOLVERS = ("daqp-rti", "clarabel-rti", "acados-rti")
 
 
-def scaling(robot: str = "mpo700", solvers=None, trajectory: str = "quick-slalom", horizons=(5, 10, 20, 40),
+def scaling(robot: str = ROBOT, solvers=None, trajectory: str = TRAJECTORY, horizons=(5, 10, 20, 40),
             wheel_counts=(2, 3, 4, 6), json_file=None, repeat: int = 1) -> list[dict]:
     """Step time of each RTI backend (acados-rti beside the others) against horizon N on `robot`, and
     against the number of wheels at N = 5 (its wheels put on a circle), each backend `repeat` times in turn
@@ -252,7 +253,7 @@ print(time.perf_counter() - t0)
 """
 
 
-def startup(robot: str = "mpo700", trajectory: str = "quick-slalom", solvers=("daqp-rti", "clarabel-rti")) -> None:
+def startup(robot: str = ROBOT, trajectory: str = TRAJECTORY, solvers=("daqp-rti", "clarabel-rti")) -> None:
     """Seconds from a fresh interpreter to the first control step, with an empty and a warm cache."""
     import subprocess
     import sys

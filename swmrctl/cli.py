@@ -9,6 +9,8 @@ was under way.
 
 from __future__ import annotations
 
+import functools
+import inspect
 import sys
 from contextlib import contextmanager
 from pathlib import Path
@@ -16,13 +18,56 @@ from typing import Iterator, Optional
 
 import typer
 
+from hw.targets import DEFAULT as DEFAULT_TARGET, TARGET_OPTIONS, TARGETS
+
+from . import __version__
+from .defaults import ROBOT, SOLVER, TRAJECTORY
 from .errors import BadInput, RunFailed
 
 app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,
+    context_settings={"help_option_names": ["-h", "--help"]},
     help="Singularity-free trajectory tracking for steerable-wheeled mobile robots (FSM + NMPC).",
 )
+
+
+def _show_version(value: bool) -> None:
+    if value:
+        typer.echo(f"swmrctl {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _main(version: bool = typer.Option(False, "--version", callback=_show_version, is_eager=True,
+                                       help="Print swmrctl's version and exit.")) -> None:
+    """Singularity-free trajectory tracking for steerable-wheeled mobile robots (FSM + NMPC)."""
+
+
+def with_target_options(command):
+    """`command` with the targets' options (hw.targets.TARGET_OPTIONS) added to its own; it receives their values
+    as one dict, `target_values` (option name -> value)."""
+    own = inspect.signature(command)
+    params = [p for p in own.parameters.values() if p.name != "target_values"]
+    for option in TARGET_OPTIONS:
+        decls = (option.flag,) if option.type is bool else ()
+        params.append(inspect.Parameter(option.name, inspect.Parameter.POSITIONAL_OR_KEYWORD,
+                                        default=typer.Option(option.default, *decls, help=option.help),
+                                        annotation=option.type))
+
+    @functools.wraps(command)
+    def wrapper(**kwargs):
+        values = {option.name: kwargs.pop(option.name) for option in TARGET_OPTIONS}
+        return command(**kwargs, target_values=values)
+
+    del wrapper.__wrapped__  # Typer reads the signature below, not the command's own
+    wrapper.__signature__ = own.replace(parameters=params)
+    wrapper.__annotations__ = {**{k: v for k, v in command.__annotations__.items() if k != "target_values"},
+                               **{option.name: option.type for option in TARGET_OPTIONS}}
+    return wrapper
+
+
+_TARGET_HELP = "What to drive: " + ", ".join(f"`{info.name}` ({info.description})" for info in TARGETS.values()) + "."
 
 
 def _exit(message: str, code: int) -> None:
@@ -49,62 +94,35 @@ def _exit_status() -> Iterator[None]:
 
 
 @app.command()
+@with_target_options
 def track(
-    robot: str = typer.Option("mpo700", help="Robot file (YAML path) or the name of a shipped robot: mpo700, tri3, duo2, swerve3."),
+    robot: str = typer.Option(ROBOT, help="Robot file (YAML path) or the name of a shipped robot: mpo700, tri3, duo2, swerve3."),
     trajectory: str = typer.Option(
-        "quick-slalom", help="Trajectory file (YAML path) or a shipped name: quick-slalom, slalom, circle-tangent, "
+        TRAJECTORY, help="Trajectory file (YAML path) or a shipped name: quick-slalom, slalom, circle-tangent, "
         "circle-inward, lemniscate, line, circle-fast."
     ),
-    solver: str = typer.Option("clarabel-rti", help="NMPC backend (see `swmrctl solvers`; `auto` picks the fastest for the horizon)."),
-    target: str = typer.Option("sim", help="What to drive: `sim` (wheel-level kinematic simulator), `mujoco` (physics), "
-                               "`mpo700` (Neobotix's driver) or `ros2-control` (a ros2_control swerve base's forward "
-                               "command controllers)."),
+    solver: str = typer.Option(SOLVER, help="NMPC backend (see `swmrctl solvers`; `auto` picks the fastest for the horizon)."),
+    target: str = typer.Option(DEFAULT_TARGET, help=_TARGET_HELP),
     out: Optional[Path] = typer.Option(None, help="Run folder to write (default: a new folder under runs/); it must "
                                        "not exist, or be empty (see --force)."),
     force: bool = typer.Option(False, "--force", help="With --out: replace an existing run folder whole."),
     report: bool = typer.Option(False, "--report", help="Write the figures and error table into OUT/report afterwards."),
-    steer_lag: float = typer.Option(0.0, help="sim: time constant of the steering drives in s (0: ideal)."),
-    drive_lag: float = typer.Option(0.0, help="sim: time constant of the driving motors in s (0: ideal)."),
-    latency: int = typer.Option(0, help="sim, mujoco: command latency in control periods."),
-    noise_position: float = typer.Option(0.0, help="sim, mujoco: std. dev. of measured x, y (m)."),
-    noise_heading: float = typer.Option(0.0, help="sim, mujoco: std. dev. of measured heading (rad)."),
-    noise_steering: float = typer.Option(0.0, help="sim, mujoco: std. dev. of measured steering angles (rad)."),
-    seed: int = typer.Option(0, help="sim, mujoco: seed of the measurement noise."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar and no table; the run folder is still written."),
-    noise_drive: float = typer.Option(0.0, help="sim, mujoco: std. dev. of measured driving velocities (m/s)."),
-    namespace: Optional[str] = typer.Option(None, help="mpo700, ros2-control: ROS namespace of the robot's nodes (default: the robot file's)."),
-    domain_id: Optional[int] = typer.Option(None, help="mpo700, ros2-control: ROS 2 / DDS domain id (default: $ROS_DOMAIN_ID, else 0)."),
-    dry_run: bool = typer.Option(False, "--dry-run", help="mpo700, ros2-control: read the joint states, print the first command, send nothing."),
     controller: str = typer.Option("nmpc", help="Who is in charge in Moving: nmpc (the paper's method), kinematic "
                                    "(a ROS-style twist follower) or dfl (Algorithm 1 without the NMPC)."),
     without: Optional[list[str]] = typer.Option(None, help="Ablation: remove an FSM state, starting or stopping "
                                                 "(repeat the option for both); nmpc and dfl only."),
-    mujoco_steering: str = typer.Option("rate", help="mujoco: steering servo input, `rate` (a ramp at the commanded rate) or `position` (one target per period, as the MPO-700's driver)."),
-    mujoco_pose: str = typer.Option("odometry", help="mujoco: pose fed back to the controller, `odometry` (wheel odometry) or `true`."),
-    mujoco_friction: float = typer.Option(0.9, help="mujoco: friction coefficient of wheel and floor."),
-    mujoco_torsion: float = typer.Option(0.0, help="mujoco: torsional friction coefficient of the wheel contact in m (0: none)."),
-    mujoco_payload: float = typer.Option(0.0, help="mujoco: payload mass on the base in kg."),
-    mujoco_payload_offset: tuple[float, float, float] = typer.Option((0.0, 0.0, 0.0), help="mujoco: the payload's position X Y Z on the base in m (from the centre, at floor level)."),
+    target_values: dict = None,
 ) -> None:
     """Track a trajectory with FSM + NMPC and write the run folder (summary.json, log.csv). Exit status 0: the
     trajectory was tracked; 1: the run failed or did not track it (the summary's result says why); 2: bad input."""
-    from hw.mujoco_sim import MujocoOptions
-    from hw.ros_options import RosOptions
-    from hw.sim import SimOptions
-
     from .app import TrackOptions, track_command
 
     with _exit_status():
         track_command(
             TrackOptions(robot=robot, trajectory=trajectory, solver=solver, target=target, out=out, force=force,
                          report=report, quiet=quiet, controller=controller, without=tuple(without or ())),
-            sim=SimOptions(steer_lag=steer_lag, drive_lag=drive_lag, latency_steps=latency,
-                           noise_position=noise_position, noise_heading=noise_heading,
-                           noise_steering=noise_steering, noise_drive=noise_drive, seed=seed),
-            ros=RosOptions(namespace=namespace, domain_id=domain_id, dry_run=dry_run),
-            mujoco=MujocoOptions(steering=mujoco_steering, pose=mujoco_pose, friction=mujoco_friction,
-                                 torsion=mujoco_torsion, payload_mass=mujoco_payload,
-                                 payload_offset=tuple(mujoco_payload_offset)),
+            target_values,
         )
 
 
@@ -117,6 +135,8 @@ def solvers_command() -> None:
 
     import solvers as registry
 
+    from .interfaces import install_hint
+
     table = Table(title="NMPC backends")
     for col in ("name", "kind", "installed", "version", "install with", "description"):
         table.add_column(col)
@@ -124,7 +144,7 @@ def solvers_command() -> None:
         ok = info.installed()
         table.add_row(
             info.name, info.kind, "yes" if ok else "no", (info.version() or "-") if ok else "-",
-            escape(f"pip install 'swmrctl[{info.extra}]'") if info.extra else "(always)", info.description,
+            escape(install_hint(info.extra, info.setup)) if info.extra else "(always)", info.description,
         )
     table.add_row(registry.AUTO, "RTI", "yes", "-", "(always)",
                   f"daqp-rti up to horizon N = {registry.AUTO_CONDENSED_MAX_HORIZON}, clarabel-rti beyond")
@@ -137,8 +157,8 @@ def compare_command(
                                           "default). With --controllers: the one backend of the NMPC."),
     controllers: Optional[str] = typer.Option(None, help="Instead of backends: controllers, comma-separated, of nmpc, "
                                               "kinematic, dfl (or `all`), each in charge of Moving in one run."),
-    trajectory: str = typer.Option("quick-slalom", help="Trajectory file or shipped name."),
-    robot: str = typer.Option("mpo700", help="Robot file or shipped name."),
+    trajectory: str = typer.Option(TRAJECTORY, help="Trajectory file or shipped name."),
+    robot: str = typer.Option(ROBOT, help="Robot file or shipped name."),
     out: Path = typer.Option(..., help="Folder for one run folder per backend (or controller), comparison.md / .csv "
                              "and the report."),
     report: bool = typer.Option(True, "--report/--no-report", help="Also write the figures of all runs, overlaid."),
@@ -168,8 +188,8 @@ def compare_command(
 def paper_command(
     out: Path = typer.Option(..., help="Folder for the runs, the figures and index.md."),
     force: bool = typer.Option(False, "--force", help="Make every run again, even those whose folder is finished."),
-    robot: str = typer.Option("mpo700", help="Robot file or shipped name."),
-    solver: str = typer.Option("clarabel-rti", help="NMPC backend of every run."),
+    robot: str = typer.Option(ROBOT, help="Robot file or shipped name."),
+    solver: str = typer.Option(SOLVER, help="NMPC backend of every run."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
 ) -> None:
     """Reproduce the paper's Figs. 5-9, Table II, its ablations and the baselines on the simulator: OUT/index.md."""
@@ -202,8 +222,8 @@ def report_command(
 
 @app.command("bench")
 def bench_command(
-    robot: str = typer.Option("mpo700", help="Robot file or shipped name."),
-    trajectory: str = typer.Option("quick-slalom", help="Trajectory file or shipped name."),
+    robot: str = typer.Option(ROBOT, help="Robot file or shipped name."),
+    trajectory: str = typer.Option(TRAJECTORY, help="Trajectory file or shipped name."),
     solver: Optional[list[str]] = typer.Option(None, help="Backends to time (repeat the option; default: every installed one)."),
     scaling: bool = typer.Option(False, "--scaling", help="Instead: the RTI backends (acados-rti beside the others) for N = 5..40 on the robot, and 2..6 wheels at N = 5."),
     startup: bool = typer.Option(False, "--startup", help="Instead: time to the first control step, new machine and cached."),

@@ -73,9 +73,37 @@ class TargetUnavailable(RuntimeError):
         self.bad_input = bad_input  # the user's input is at fault (exit status 2), not the robot (1)
 
 
+class TargetOptionError(ValueError):
+    """A target's option out of range: `field` of its options class (None: not one field), `problem` what is wrong
+    ("must be ..., got ..."); the command line names the flag (hw.targets.target_options)."""
+
+    def __init__(self, field: str | None, problem: str):
+        super().__init__(f"{field}: {problem}" if field else problem)
+        self.field, self.problem = field, problem
+
+
+def install_hint(extra: str | None, setup: str | None = None, package: str | None = None) -> str:
+    """The command that installs swmrctl's `extra` in its checkout (then `setup`, a step after pip), or the bare
+    `package` when no extra has it."""
+    if extra is None:
+        return f"pip install {package}"
+    return f"pip install -e '.[{extra}]'" + (f" && {setup}" if setup else "")
+
+
 class Target(ABC):
+    """What the control loop drives. Besides measure and command, the optional features have defaults here: a
+    target overrides those it has."""
+
     name: str = ""
     realtime: bool = False  # whether the control loop must keep pace with the wall clock
+    slip: float = float("nan")  # largest wheel slip of the last period [m/s], when the target measures it
+    options = None  # the target's options (a dataclass: hw.targets), recorded in the run's provenance
+
+    @classmethod
+    def for_run(cls, robot, pose: np.ndarray, beta: np.ndarray, options) -> Target:
+        """The target for a run of `robot` (a RobotConfig) from `pose` with the steering `beta` (a robot: where
+        its odometry starts; its wheels are as they are), with its options (hw.targets: the options class)."""
+        raise NotImplementedError(f"{cls.__name__} is not made from a robot file (hw.targets lists those that are)")
 
     @abstractmethod
     def measure(self) -> Measurement: ...
@@ -91,6 +119,24 @@ class Target(ABC):
     def bring_to_rest(self, beta: np.ndarray) -> None:
         """Zero drive velocity, hold the steering: the safe state after any failure."""
         self.command(WheelCommand.rest(beta))
+
+    def true_pose(self) -> np.ndarray | None:
+        """The base's true pose (x, y, theta) when the target knows it (a simulator); None: it does not."""
+        return None
+
+    def physics_summary(self) -> dict | None:
+        """A physics simulator's own figures for the run's summary (`physics`: steps per period, speed factors);
+        None for the others."""
+        return None
+
+    def describe(self, meas: Measurement, cmd: WheelCommand, state: str) -> str:
+        """A dry run's report: the measured steering and the command that would be sent, wheel by wheel."""
+        lines = [f"dry run on target {self.name or type(self).__name__}; tracker state {state}.",
+                 f"{'wheel':>5}  {'measured beta':>13}  {'steer rate':>10}  {'drive velocity':>14}"]
+        for i, beta in enumerate(meas.beta):
+            lines.append(f"{i + 1:>5}  {beta:>13.4f}  {cmd.steer_rate[i]:>10.4f}  {cmd.drive_velocity[i]:>14.4f}")
+        lines.append("angles in rad, rates in rad/s, velocities in m/s; nothing was sent.")
+        return "\n".join(lines)
 
     def close(self) -> None:
         """Release resources."""

@@ -48,6 +48,9 @@ REQUIRED_COLUMNS = (
 
 STATE_NAMES = tuple(state.value for state in State)
 
+# An ICR further than this from the base is at infinity: log.csv's icr_x, icr_y cells are empty [m].
+ICR_AT_INFINITY = 1000.0
+
 # summary.json: the tracking errors over Moving (paper Table II) and the wheel limits, each a [min, max] pair.
 TRACKING_KEYS = ("e_p_avg", "e_p_max", "e_theta_avg", "e_theta_max")
 LIMIT_KEYS = ("drive_velocity", "drive_acceleration", "steer_velocity")
@@ -135,3 +138,10 @@ def _check_header(header: list[str], n_wheels: int) -> None:
                    if f"{prefix}_{n_wheels + 1}" in header]
     if extra_wheel:
         raise LogError(f"has column(s) {', '.join(extra_wheel)} but summary.json's geometry has only {n_wheels} wheels")
+
+
+def deadline_misses(step_ms, period_s: float) -> int:
+    """Control steps whose wall time (log.csv's step_ms) exceeded the control period (summary.json's
+    `timing.deadline_misses`; the report's step-time figures draw the period)."""
+    step_ms = np.asarray(step_ms, float)
+    return int(np.sum(step_ms[np.isfinite(step_ms)] > 1e3 * period_s))

@@ -186,11 +186,10 @@ def _steps(log: RunLog, last: _LastMeasured, tracker: Tracker, target: Target, m
            realtime: bool, sink: LogSink | None) -> None:
     bounds = tracker.robot.bounds
     period = tracker.period
-    true_pose = getattr(target, "true_pose", None)  # a target that knows the truth has this method
     next_step = time.perf_counter()  # realtime: when the next step is due
     while True:
         meas = target.measure()
-        truth = None if true_pose is None else true_pose()
+        truth = target.true_pose()
         last.beta = meas.beta
         failures, fallbacks = tracker.nmpc_failures, tracker.fallback_steps
         t0 = time.perf_counter()
@@ -198,7 +197,7 @@ def _steps(log: RunLog, last: _LastMeasured, tracker: Tracker, target: Target, m
         cmd, violated = clamp_command(raw, info.u, bounds)
         t1 = time.perf_counter()
         target.command(cmd)
-        row = StepRow(meas.t, info, cmd, raw, (t1 - t0) * 1e3, getattr(target, "slip", float("nan")), truth)
+        row = StepRow(meas.t, info, cmd, raw, (t1 - t0) * 1e3, target.slip, truth)
         errors = log.add(row, violated, tracker.nmpc_failures - failures, tracker.fallback_steps - fallbacks)
         if sink is not None:
             sink.write(row, *errors)

@@ -18,13 +18,15 @@ import re
 import shutil
 import tempfile
 import time
+from operator import itemgetter
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
 from .errors import BadInput, RunFailed
-from .log_schema import LOG_FILE, SUMMARY_FILE, log_columns
+from .log_schema import (ICR_AT_INFINITY, LOG_FILE, SUMMARY_FILE, TRUE_POSE_COLUMNS, WHEEL_COLUMN_PREFIXES,
+                         log_columns)
 from .run import LogWriteFailed, StepRow
 
 FLUSH_INTERVAL = 1.0  # s between writes of log.csv
@@ -45,21 +47,46 @@ def _tidy(text: str) -> str:
     return _NOT_FINITE.sub("", _TRAILING_ZEROS.sub(r"\1", text))
 
 
-def _row_values(r: StepRow, e_p: float, e_theta: float, truth: bool, icr: tuple[float, float]) -> tuple:
-    """A step's row of log.csv as the numbers of its cells (the state's name second; NaN: an empty cell)."""
-    i = r.info
-    chi = i.chi.tolist()
-    return (r.t, i.state.value, *chi[:3], *i.ref_pose.tolist(), chi[4], chi[5], *i.u.tolist(), *r.cmd.beta.tolist(),
-            *r.cmd.steer_rate.tolist(), *r.cmd.drive_velocity.tolist(), r.step_ms, i.solve_ms, i.kappa, *icr,
-            r.slip, i.slack, i.stg_ms, i.linearise_ms, e_p, e_theta,
-            *(r.true_pose.tolist() if truth else ()))
+class _RowCells:
+    """A step's row of log.csv of an n-wheeled robot as the numbers of its cells (NaN: an empty cell), in the
+    order of log_schema.log_columns (the one place that order is written): the cells are made by name here."""
+
+    def __init__(self, n: int, truth: bool):
+        self.columns = log_columns(n, true_pose=truth)
+        self.truth = truth
+        self.wheel_names = {prefix: [f"{prefix}_{i}" for i in range(1, n + 1)] for prefix in WHEEL_COLUMN_PREFIXES}
+        self.order = itemgetter(*self.columns)
+
+    def values(self, r: StepRow, e_p: float, e_theta: float, icr: tuple[float, float]) -> tuple:
+        i = r.info
+        chi, ref, u = i.chi.tolist(), i.ref_pose.tolist(), i.u.tolist()
+        cells = {"t": r.t, "state": i.state.value, "x": chi[0], "y": chi[1], "theta": chi[2], "x_ref": ref[0],
+                 "y_ref": ref[1], "theta_ref": ref[2], "v1": chi[4], "omega": chi[5], "a": u[0], "a_omega": u[1],
+                 "omega1": u[2], "step_ms": r.step_ms, "solve_ms": i.solve_ms, "kappa": i.kappa, "icr_x": icr[0],
+                 "icr_y": icr[1], "slip": r.slip, "slack": i.slack, "stg_ms": i.stg_ms,
+                 "linearise_ms": i.linearise_ms, "e_p": e_p, "e_theta": e_theta}
+        names = self.wheel_names
+        cells.update(zip(names["beta"], r.cmd.beta.tolist()))
+        cells.update(zip(names["steer_rate"], r.cmd.steer_rate.tolist()))
+        cells.update(zip(names["drive_velocity"], r.cmd.drive_velocity.tolist()))
+        if self.truth:
+            cells.update(zip(TRUE_POSE_COLUMNS, r.true_pose.tolist()))
+        return self.order(cells)
+
+    def format(self) -> str:
+        """The "%" format of a row: every number with 9 decimals (tidied when the rows are written: `_tidy`), the
+        state's name as it is."""
+        return ",".join("%s" if name == "state" else "%.9f" for name in self.columns) + "\r\n"
 
 
-def _row_format(n: int, truth: bool) -> str:
-    """The "%" format of a row of log.csv of an n-wheeled robot: every number with 9 decimals (tidied when the
-    rows are written: `_tidy`), the state's name as it is."""
-    cells = len(log_columns(n, true_pose=truth))
-    return ",".join(["%.9f", "%s"] + ["%.9f"] * (cells - 2)) + "\r\n"
+def _near(icr: np.ndarray, steps: list) -> list:
+    """The ICRs as lists, NaN (empty cells) where one lies more than ICR_AT_INFINITY from the step's base."""
+    base = np.array([row.info.chi[:2] for row, _, _ in steps], float)
+    with np.errstate(invalid="ignore"):
+        far = np.hypot(*(icr - base).T) > ICR_AT_INFINITY
+    icr = icr.copy()
+    icr[far] = np.nan
+    return icr.tolist()
 
 
 class LogWriter:
@@ -75,18 +102,18 @@ class LogWriter:
         self._csv = csv.writer(self._buffer)
         self._pending = 0  # rows in the buffer
         self._size = 0  # bytes on disk, whole rows only
-        self._truth: bool | None = None  # the true pose's columns (known from the first row)
-        self._format = ""  # of a row (_row_format)
+        self._cells: _RowCells | None = None  # the rows' cells, with the true pose's or not (known from the first row)
+        self._format = ""  # of a row (_RowCells.format)
         self._header = 0  # characters of the buffer that are the header, not rows
         self._flushed_at = time.monotonic()
         self.rows = 0
         self.error: str | None = None
 
     def write(self, row: StepRow, e_p: float, e_theta: float) -> None:
-        if self._truth is None:
-            self._truth = row.true_pose is not None
-            self._csv.writerow(log_columns(self.n, true_pose=self._truth))
-            self._format = _row_format(self.n, self._truth)
+        if self._cells is None:
+            self._cells = _RowCells(self.n, truth=row.true_pose is not None)
+            self._csv.writerow(self._cells.columns)
+            self._format = self._cells.format()
             self._header = self._buffer.tell()  # the rows after it are tidied when written
         self._steps.append((row, e_p, e_theta))
         self._pending += 1
@@ -127,10 +154,10 @@ class LogWriter:
         if not steps:
             return
         nan = (math.nan, math.nan)
-        icrs = [nan] * len(steps) if self.icr is None else self.icr([row for row, _, _ in steps]).tolist()
-        fmt, truth, write = self._format, self._truth, self._buffer.write
+        icrs = [nan] * len(steps) if self.icr is None else _near(self.icr([row for row, _, _ in steps]), steps)
+        fmt, values, write = self._format, self._cells.values, self._buffer.write
         for (row, e_p, e_theta), icr in zip(steps, icrs):
-            write(fmt % _row_values(row, e_p, e_theta, truth, icr))
+            write(fmt % values(row, e_p, e_theta, icr))
 
     def close(self) -> None:
         """Write what is buffered and close; never raises (see `rows` and `error`)."""
@@ -231,11 +258,11 @@ def safe_name(name: str) -> str:
     return re.sub(r"[^\w.+-]", "_", name)[:NAME_PART] or "_"
 
 
-def new_run_dir(root: Path, robot: str, trajectory: str, solver: str) -> Path:
-    """A folder under `root` that does not exist yet, named by the time and the run's names (made safe: a name
-    never leads out of `root`)."""
+def new_run_dir(root: Path, robot: str, trajectory: str, solver: str, target: str) -> Path:
+    """A folder under `root` that does not exist yet, `<time>-<robot>-<trajectory>-<solver>-<target>` (the names
+    made safe: a name never leads out of `root`)."""
     stamp = time.strftime("%Y%m%d-%H%M%S")
-    base = root / "-".join([stamp, *map(safe_name, (robot, trajectory, solver))])
+    base = root / "-".join([stamp, *map(safe_name, (robot, trajectory, solver, target))])
     path, k = base, 1
     while path.exists():
         k += 1

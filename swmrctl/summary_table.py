@@ -38,7 +38,8 @@ def print_summary(summary: dict, out: Path, console: Console | None = None) -> N
          f"{summary['solver_failures']} solver failures"),
         ("max slip [m/s]", _f(summary["slip_max"], "{:.2e}"), ""),
         ("step p50 / p99 / max [ms]", f"{_f(tm['step_p50'], '{:.3f}')} / {_f(tm['step_p99'], '{:.3f}')} / "
-         f"{_f(tm['step_max'], '{:.3f}')}", ""),
+         f"{_f(tm['step_max'], '{:.3f}')}",
+         f"{summary.get('timing', {}).get('deadline_misses', '-')} beyond the {1e3 / summary['rate_hz']:.1f} ms period"),
         ("solve p50 / p99 [ms]", f"{_f(tm['solve_p50'], '{:.3f}')} / {_f(tm['solve_p99'], '{:.3f}')}", ""),
     ]
     for cells in rows:

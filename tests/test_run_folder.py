@@ -365,8 +365,8 @@ def test_safe_name_keeps_letters_digits_and_dots_only():
 
 
 def test_runs_folder_names_keep_the_time_first(tmp_path):
-    path = run_folder.new_run_dir(tmp_path, "../r", "t", "s")
-    assert path.parent == tmp_path and path.name.endswith("-.._r-t-s") and path.name[:8] == time.strftime("%Y%m%d")
+    path = run_folder.new_run_dir(tmp_path, "../r", "t", "s", "sim")
+    assert path.parent == tmp_path and path.name.endswith("-.._r-t-s-sim") and path.name[:8] == time.strftime("%Y%m%d")
 
 
 @pytest.mark.parametrize("where", ["swmrctl.app.build_scenario", "swmrctl.app.make_target"])

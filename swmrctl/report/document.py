@@ -30,11 +30,11 @@ class PlannedFigure:
 
 
 def make_report(run_dirs: list[Path], out: Path | None = None, fmt: str = "png", animate: bool = False,
-                overlay: bool = False, progress: bool = True) -> Path:
+                overlay: bool | None = None, progress: bool = True) -> Path:
     """Writes the report and returns its folder (default: <first run>/report when one run, else
-    ./report-<timestamp>). fmt in {png, svg, pdf} (ValueError otherwise). overlay=True (used by
-    `swmrctl compare`) overlays the runs in shared figures where that reads better (errors over time, path
-    in the plane, step times), one colour per run. Raises RunFolderError for a bad run folder before
+    ./report-<timestamp>). fmt in {png, svg, pdf} (ValueError otherwise). overlay (default: with several runs)
+    overlays the runs in shared figures where that reads better (errors over time, path in the plane, step
+    times), one colour per run; each run's wheel velocities stay a figure of their own. Raises RunFolderError for a bad run folder before
     writing anything."""
     if fmt not in FORMATS:
         raise ValueError(f"unknown figure format {fmt!r}; choose one of {', '.join(FORMATS)}")
@@ -46,7 +46,7 @@ def make_report(run_dirs: list[Path], out: Path | None = None, fmt: str = "png",
     folder = Path(out)
     folder.mkdir(parents=True, exist_ok=True)
 
-    figures = _plan_figures(runs, overlay)
+    figures = _plan_figures(runs, len(runs) > 1 if overlay is None else overlay)
     animations = [_run_folder(runs, run) + ANIMATION_FILE for run in runs] if animate else []
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                   console=Console(stderr=True), disable=not progress) as bar:
@@ -109,7 +109,6 @@ def _plan_figures(runs: list[Run], overlay: bool) -> list[PlannedFigure]:
 
 # (row label, summary key path, format); the summary keys beyond Table II's are optional.
 _FACTS = (
-    ("target", "target", "{}"),
     ("control rate [Hz]", "rate_hz", "{:g}"),
     ("steps", "steps", "{}"),
     ("duration [s]", "duration_s", "{:.2f}"),
@@ -125,6 +124,7 @@ _FACTS = (
     ("true pose: final e_p [m] / e_θ [rad]", ("final_true.e_p", "final_true.e_theta"), "{:.4f} / {:.4f}"),
     ("step p50 / p99 / max [ms]", ("timing_ms.step_p50", "timing_ms.step_p99", "timing_ms.step_max"),
      "{:.2f} / {:.2f} / {:.2f}"),
+    ("steps beyond the control period", "timing.deadline_misses", "{}"),
     ("solve p50 / p99 [ms]", ("timing_ms.solve_p50", "timing_ms.solve_p99"), "{:.2f} / {:.2f}"),
     ("solver failures", "solver_failures", "{}"),
     ("slack steps", "slack_steps", "{}"),
@@ -156,6 +156,7 @@ def _fact(summary: dict, keys, pattern: str) -> str:
 
 def _facts_table(runs: list[Run]) -> str:
     lines = ["| | " + " | ".join(run.name for run in runs) + " |", "|---|" + "---|" * len(runs)]
+    lines.append("| target | " + " | ".join(run.setting.replace("|", r"\|") for run in runs) + " |")
     lines.append("| robot / trajectory / solver | "
                  + " | ".join(f"{run.robot} / {run.trajectory} / {run.solver}" for run in runs) + " |")
     lines.append("| limits v / a / ω | " + " | ".join(
@@ -182,8 +183,10 @@ def _report_markdown(runs: list[Run], figures: list[PlannedFigure], animations: 
         table2_markdown(table2_rows(runs)),
         "Also as [table2.csv](table2.csv) and [table2.tex](table2.tex).\n",
         "## Figures\n",
-        "Time plots are shaded by FSM state; blue marks the steps where the ICR is at infinity "
-        "(|κ| < 0.02 1/m, as the paper's blue area). Bounds are dashed.\n",
+        "Above each time plot of one run, a strip shows the FSM state (Starting and Stopping green, as in the "
+        "paper); blue marks the steps where the ICR is at infinity (|κ| < 0.02 1/m, as the paper's blue area). "
+        "Bounds are dashed; the step-time figures draw the control period. Several runs are overlaid, one colour "
+        "each.\n",
     ]
     for planned in figures:
         parts.append(f"### {planned.caption}\n\n{_figure_markdown(planned.caption, f'{planned.stem}.{fmt}')}\n")

@@ -17,23 +17,19 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Polygon
 
 from ..interfaces import State
+from ..log_schema import deadline_misses
 from .run import Run
+from .timeline import (ICR_INFINITY_COLOUR, KAPPA_INFINITY, PERIOD_STYLE, STATE_COLOURS, STRIP_HEIGHT, ablation,
+                       add_strip, icr_at_infinity, icr_legend_handles, mark_safety_stop, shade_icr, state_legend_handles,
+                       state_strip, wheel_names)
 
-# |κ| below this puts the ICR more than 50 m away: drawn as "ICR at infinity" (the paper's blue area).
-KAPPA_INFINITY = 0.02
+__all__ = ["ICR_INFINITY_COLOUR", "KAPPA_INFINITY", "STATE_COLOURS", "icr_at_infinity"]  # re-exported for readers
+# An ICR further than this from the base gets no marker and no rays in the plane (log.csv's cells are empty
+# beyond log_schema.ICR_AT_INFINITY) [m].
+ICR_DRAW_DISTANCE = 10.0
 
 WHEEL_COLOURS = colormaps["tab10"].colors
 RUN_COLOURS = colormaps["Dark2"].colors
-STATE_COLOURS = {
-    State.NOICR.value: "#f4c4bd",
-    State.READY.value: "#e3e3e3",
-    State.STARTING.value: "#c8e6bf",
-    State.MOVING.value: "#fbf3d5",
-    State.STOPPING.value: "#f7d6b3",
-}
-ICR_INFINITY_COLOUR = "#3f73d8"
-ICR_INFINITY_ALPHA = 0.3
-ICR_MIN_WIDTH = 0.005  # fraction of the time axis
 SINGLE_RUN_COLOUR = "0.15"
 REFERENCE_COLOUR = "0.5"
 REFERENCE_ZORDER = 2.5
@@ -60,59 +56,11 @@ def new_figure(layout: str | None = "constrained", **kwargs) -> Figure:
 
 
 def figure_title(what: str, runs: list[Run]) -> str:
-    """'what — robot …, trajectory …, solver …', listing each distinct value once."""
+    """'what — robot …, trajectory …, solver …, target … (its settings)', listing each distinct value once."""
     def distinct(key: str) -> str:
         return ", ".join(dict.fromkeys(getattr(run, key) for run in runs))
-    return f"{what} — robot {distinct('robot')}, trajectory {distinct('trajectory')}, solver {distinct('solver')}"
-
-
-# --- time axes: FSM state shading and ICR at infinity ---------------------------------------------------
-
-
-def _segments(labels: np.ndarray) -> list[tuple[int, int]]:
-    """[start, stop) index ranges over which labels stay equal."""
-    change = np.flatnonzero(labels[1:] != labels[:-1]) + 1
-    bounds = np.r_[0, change, len(labels)]
-    return list(zip(bounds[:-1].tolist(), bounds[1:].tolist()))
-
-
-def _span(t: np.ndarray, start: int, stop: int) -> tuple[float, float]:
-    """Sample i stands for [t_i, t_{i+1}): a one-step interval still has a width."""
-    step = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
-    return float(t[start]), float(t[stop] if stop < len(t) else t[-1] + step)
-
-
-def icr_at_infinity(run: Run) -> np.ndarray:
-    """Steps whose ICR lies beyond 1/KAPPA_INFINITY; an empty κ (no ICR at all) is not 'at infinity'."""
-    with np.errstate(invalid="ignore"):
-        return np.abs(run.columns["kappa"]) < KAPPA_INFINITY
-
-
-def shade_timeline(ax: Axes, run: Run) -> None:
-    """Background by FSM state, with the ICR-at-infinity intervals laid over it (paper Figs. 5, 7, 9)."""
-    for start, stop in _segments(run.state):
-        name = run.state[start]
-        ax.axvspan(*_span(run.t, start, stop), facecolor=STATE_COLOURS[name], edgecolor="none", zorder=0,
-                   gid=f"state:{name}")
-    at_infinity = icr_at_infinity(run)
-    # A slalom's ICR crosses infinity within a step or two: widen such crossings so they stay visible.
-    min_width = ICR_MIN_WIDTH * (run.t[-1] - run.t[0])
-    for start, stop in _segments(at_infinity):
-        if at_infinity[start]:
-            low, high = _span(run.t, start, stop)
-            pad = max(0.0, min_width - (high - low)) / 2
-            ax.axvspan(low - pad, high + pad, facecolor=ICR_INFINITY_COLOUR, alpha=ICR_INFINITY_ALPHA,
-                       edgecolor="none", zorder=0.5, gid="icr-infinity")
-    ax.set_xlim(run.t[0], run.t[-1])
-
-
-def _timeline_legend_handles(run: Run) -> list:
-    handles = [Patch(facecolor=STATE_COLOURS[state.value], label=state.value) for state in State
-               if state.value in run.state]
-    if icr_at_infinity(run).any():
-        handles.append(Patch(facecolor=ICR_INFINITY_COLOUR, alpha=ICR_INFINITY_ALPHA,
-                             label=f"ICR at infinity\n(|κ| < {KAPPA_INFINITY} 1/m)"))
-    return handles
+    return (f"{what} — robot {distinct('robot')}, trajectory {distinct('trajectory')}, solver {distinct('solver')}\n"
+            f"target {'; '.join(dict.fromkeys(run.setting for run in runs))}")
 
 
 def _draw_bounds(ax: Axes, bounds: tuple[float, float]) -> None:
@@ -137,27 +85,35 @@ def _moving_interval(run: Run) -> tuple[float, float] | None:
 
 
 def wheel_velocities_figure(run: Run) -> Figure:
-    """Driving and steering velocities commanded to every wheel, bounds dashed, shaded by FSM state."""
-    figure = new_figure(figsize=(11, 6.5))
-    ax_drive, ax_steer = figure.subplots(2, 1, sharex=True)
+    """Driving and steering velocities commanded to every wheel, bounds dashed, the ICR at infinity shaded, the FSM
+    state in a strip above; a run without Stopping (paper Fig. 7) says so and marks its safety stop."""
+    figure = new_figure(figsize=(11, 7))
+    grid = figure.add_gridspec(3, 1, height_ratios=[STRIP_HEIGHT, 3, 3])
+    ax_drive = figure.add_subplot(grid[1])
+    ax_steer = figure.add_subplot(grid[2], sharex=ax_drive)
+    state_strip(add_strip(figure, grid[0], ax_drive), run)
+    names = wheel_names(run)
     panels = (
         (ax_drive, "drive_velocity", "drive_velocity", r"driving velocity $v_i^W$ [m/s]"),
         (ax_steer, "steer_rate", "steer_velocity", r"steering velocity $\omega_i$ [rad/s]"),
     )
     for ax, column, limit, label in panels:
-        shade_timeline(ax, run)
+        shade_icr(ax, run)
         values = run.per_wheel(column)
         for i in range(run.n_wheels):
-            ax.plot(run.t, values[:, i], color=wheel_colour(i), linewidth=1.2, label=f"wheel {i + 1}", gid="wheel")
+            ax.plot(run.t, values[:, i], color=wheel_colour(i), linewidth=1.2, label=names[i], gid="wheel")
         _draw_bounds(ax, run.limits[limit])
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
+    ax_drive.tick_params(labelbottom=False)
     ax_steer.set_xlabel(TIME_LABEL)
-    figure.suptitle(figure_title("Wheel velocities", [run]))
-    wheel_handles = [Line2D([], [], color=wheel_colour(i), label=f"wheel {i + 1}") for i in range(run.n_wheels)]
+    what = ablation(run)
+    figure.suptitle(figure_title(f"Wheel velocities {what}".strip(), [run]))
+    wheel_handles = [Line2D([], [], color=wheel_colour(i), label=names[i]) for i in range(run.n_wheels)]
+    stop = mark_safety_stop([ax_drive, ax_steer], run)
     # Outside on the right: matplotlib's "outside upper" legends collide with the suptitle.
-    figure.legend(handles=[*wheel_handles, _bound_handle(), *_timeline_legend_handles(run)],
-                  loc="outside right center", frameon=False)
+    figure.legend(handles=[*wheel_handles, _bound_handle(), *stop, *state_legend_handles([run]),
+                           *icr_legend_handles(run)], loc="outside right center", frameon=False)
     return figure
 
 
@@ -175,14 +131,21 @@ _ERRORS = (
 
 
 def inputs_errors_figure(runs: list[Run]) -> Figure:
-    """Inputs u = (a, a_ω, ω1) on the left, errors e_p, e_θ on the right. One run: shaded by FSM state;
-    several: one colour per run, dotted verticals where each run's Moving begins and ends."""
-    figure = new_figure(figsize=(12, 7))
-    grid = figure.add_gridspec(6, 2)
-    first = figure.add_subplot(grid[0:2, 0])
-    input_axes = [first, figure.add_subplot(grid[2:4, 0], sharex=first), figure.add_subplot(grid[4:6, 0], sharex=first)]
-    error_axes = [figure.add_subplot(grid[0:3, 1], sharex=first), figure.add_subplot(grid[3:6, 1], sharex=first)]
+    """Inputs u = (a, a_ω, ω1) on the left, errors e_p, e_θ on the right. One run: the FSM state in a strip above,
+    the ICR at infinity shaded; several: one colour per run, dotted verticals where each run's Moving begins and
+    ends."""
     overlay = len(runs) > 1
+    figure = new_figure(figsize=(12, 7.5))
+    top = 0 if overlay else 1  # the strip's row
+    grid = figure.add_gridspec(6 + top, 2, height_ratios=[*([STRIP_HEIGHT] * top), *[1] * 6])
+    rows = lambda a, b: slice(a + top, b + top)  # noqa: E731  (the data rows below the strip)
+    first = figure.add_subplot(grid[rows(0, 2), 0])
+    input_axes = [first, figure.add_subplot(grid[rows(2, 4), 0], sharex=first),
+                  figure.add_subplot(grid[rows(4, 6), 0], sharex=first)]
+    error_axes = [figure.add_subplot(grid[rows(0, 3), 1], sharex=first),
+                  figure.add_subplot(grid[rows(3, 6), 1], sharex=first)]
+    if not overlay:
+        state_strip(add_strip(figure, grid[0, :], first), runs[0])
     panels = [(ax, column, label, bound) for ax, (column, label, bound) in zip(input_axes, _INPUTS)]
     panels += [(ax, column, label, None) for ax, (column, label) in zip(error_axes, _ERRORS)]
 
@@ -194,7 +157,7 @@ def inputs_errors_figure(runs: list[Run]) -> Figure:
                 for edge in moving or ():
                     ax.axvline(edge, color=colour, linestyle=":", linewidth=1.0, gid="moving-edge")
             else:
-                shade_timeline(ax, run)
+                shade_icr(ax, run)
             ax.plot(run.t, run.columns[column], color=colour, linewidth=1.2, label=run.name)
             if column in ("e_p", "e_theta") and run.truth_differs:
                 e_p, e_theta = run.true_errors()
@@ -217,7 +180,7 @@ def inputs_errors_figure(runs: list[Run]) -> Figure:
         handles = [Line2D([], [], color=run_colour(k), label=run.name) for k, run in enumerate(runs)]
         handles.append(Line2D([], [], color="0.3", linestyle=":", label="Moving begins / ends"))
     else:
-        handles = _timeline_legend_handles(runs[0])
+        handles = [*state_legend_handles(runs), *icr_legend_handles(runs[0])]
     if any(run.truth_differs for run in runs):
         handles.append(Line2D([], [], color="0.3", label="errors of the true pose", **TRUE_POSE_STYLE))
     figure.legend(handles=[*handles, _bound_handle()], loc="outside lower center", ncols=len(handles) + 1,
@@ -262,7 +225,7 @@ def snapshot(run: Run, index: int) -> Snapshot:
         footprint=joints[order],
         wheel_centres=centres,
         wheel_ends=np.stack([centres - half, centres + half], axis=1),
-        icr=icr if np.all(np.isfinite(icr)) else None,
+        icr=icr if np.all(np.isfinite(icr)) and np.hypot(*(icr - base)) <= ICR_DRAW_DISTANCE else None,
     )
 
 
@@ -352,13 +315,15 @@ def path_figure(runs: list[Run]) -> Figure:
     setup_plane(ax, xlim, ylim)
     figure.suptitle(figure_title("Path in the plane", runs))
 
-    n_wheels = max(run.n_wheels for run in runs)
     handles, _ = ax.get_legend_handles_labels()
-    handles += [Line2D([], [], color=wheel_colour(i), linewidth=3.5, label=f"wheel {i + 1}") for i in range(n_wheels)]
+    widest = max(runs, key=lambda run: run.n_wheels)
+    handles += [Line2D([], [], color=wheel_colour(i), linewidth=3.5, label=name)
+                for i, name in enumerate(wheel_names(widest))]
     handles += [Patch(facecolor="none", edgecolor="0.15", label="footprint (steering joints)"),
                 Line2D([], [], color="0.15", linewidth=1.0, label="heading θ")]
     if any(line.get_gid() == "icr" for line in ax.lines):
-        handles.append(Line2D([], [], color="black", marker="x", linestyle="none", label="ICR, rays to wheel centres"))
+        handles.append(Line2D([], [], color="black", marker="x", linestyle="none",
+                              label=f"ICR, rays to wheel centres\n(within {ICR_DRAW_DISTANCE:g} m)"))
     figure.legend(handles=handles, loc="outside right center", frameon=False)
     return figure
 
@@ -369,25 +334,42 @@ _TIMINGS = (("step_ms", "control step time [ms]"), ("solve_ms", "solve time [ms]
 
 
 def step_time_figure(runs: list[Run]) -> Figure:
-    """Histograms of the control step's wall time and of its solve phase, p50 solid and p99 dashed."""
-    figure = new_figure(figsize=(11, 4.5))
-    axes = figure.subplots(1, 2)
+    """Histograms of the control step's wall time (log-spaced bins, the control period drawn and the steps beyond
+    it counted) and of its solve phase, p50 solid and p99 dashed; below, the step time over the run."""
+    figure = new_figure(figsize=(11, 7))
+    grid = figure.add_gridspec(2, 2, height_ratios=[1.2, 1])
+    axes = [figure.add_subplot(grid[0, 0]), figure.add_subplot(grid[0, 1])]
+    series = figure.add_subplot(grid[1, :])
     overlay = len(runs) > 1
+    periods = {run.rate_hz: 1000 / run.rate_hz for run in runs}
     for ax, (column, label) in zip(axes, _TIMINGS):
         samples = [run.columns[column][np.isfinite(run.columns[column])] for run in runs]
-        if any(len(times) for times in samples):
-            bins = np.histogram_bin_edges(np.concatenate(samples), bins=50)  # shared, so runs compare bin by bin
+        pooled = np.concatenate(samples)
+        positive = pooled[pooled > 0]
+        logarithmic = column == "step_ms" and len(positive) > 0
+        if logarithmic:  # the period is tens of times the usual step: only a log axis shows both
+            high = max(positive.max(), *periods.values()) * 1.1
+            bins = np.geomspace(positive.min(), high, 60)
+            ax.set_xscale("log")
+        elif len(pooled):
+            bins = np.histogram_bin_edges(pooled, bins=50)  # shared, so runs compare bin by bin
         for k, (run, times) in enumerate(zip(runs, samples)):
             if not len(times):
                 continue
             colour = run_colour(k) if overlay else SINGLE_RUN_COLOUR
             p50, p99 = np.percentile(times, [50, 99])
             prefix = f"{run.name}: " if overlay else ""
-            ax.hist(times, bins=bins, color=colour, histtype="step" if overlay else "stepfilled",
-                    alpha=1.0 if overlay else 0.45, linewidth=1.2)
+            ax.hist(times[times > 0] if logarithmic else times, bins=bins, color=colour,
+                    histtype="step" if overlay else "stepfilled", alpha=1.0 if overlay else 0.45, linewidth=1.2)
             ax.axvline(p50, color=colour, linewidth=1.5, label=f"{prefix}p50 = {p50:.2f} ms", gid="p50")
             ax.axvline(p99, color=colour, linewidth=1.5, linestyle="--", label=f"{prefix}p99 = {p99:.2f} ms",
                        gid="p99")
+        if column == "step_ms":
+            for rate, period in periods.items():
+                misses = sum(deadline_misses(run.columns["step_ms"], 1 / run.rate_hz) for run in runs
+                             if run.rate_hz == rate)
+                ax.axvline(period, gid="period", label=f"period {period:.1f} ms: {misses} steps beyond",
+                           **PERIOD_STYLE)
         if ax.lines:
             ax.legend(loc="upper right", fontsize="small")
         else:
@@ -395,8 +377,22 @@ def step_time_figure(runs: list[Run]) -> Figure:
         ax.set_xlabel(label)
         ax.set_ylabel("control steps")
         ax.grid(alpha=0.3)
-    budgets = ", ".join(dict.fromkeys(f"{1000 / run.rate_hz:.1f} ms ({run.rate_hz:g} Hz)" for run in runs))
+    for k, run in enumerate(runs):
+        colour = run_colour(k) if overlay else SINGLE_RUN_COLOUR
+        ax_times = run.columns["step_ms"]
+        series.plot(run.t, ax_times, color=colour, linewidth=0.8, label=run.name if overlay else None, gid="step-series")
+    for period in periods.values():
+        series.axhline(period, gid="period", **PERIOD_STYLE)
+    if any(np.nanmin(run.columns["step_ms"]) > 0 for run in runs if np.isfinite(run.columns["step_ms"]).any()):
+        series.set_yscale("log")
+    series.set_xlabel(TIME_LABEL)
+    series.set_ylabel("control step time [ms]")
+    series.grid(alpha=0.3)
+    if overlay:
+        series.legend(loc="upper right", fontsize="small")
+    budgets = ", ".join(f"{period:.1f} ms ({rate:g} Hz)" for rate, period in periods.items())
     axes[0].set_title(f"control period {budgets}", fontsize="medium")
     axes[1].set_title("solve phase, Moving only", fontsize="medium")
+    series.set_title("every step, in time; the period dash-dotted", fontsize="medium")
     figure.suptitle(figure_title("Control step time", runs))
     return figure

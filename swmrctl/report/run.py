@@ -62,6 +62,24 @@ class Run:
         return target if isinstance(target, str) else ""
 
     @property
+    def setting(self) -> str:
+        """The target and the options that made it other than its default (summary.json's `provenance`), e.g.
+        `sim (steer lag 0.05, latency 1)`; the target alone when none did or the summary does not say."""
+        from hw.targets import TARGET_OPTIONS
+
+        provenance = self.summary.get("provenance")
+        given = provenance.get("options") if isinstance(provenance, dict) else None
+        if not isinstance(given, dict):
+            return self.target
+        changed = []
+        for option in TARGET_OPTIONS:
+            value = given.get(option.name, option.default)
+            if self.target in option.targets and value is not None and value != option.default \
+                    and not (isinstance(option.default, tuple) and tuple(value) == option.default):
+                changed.append(f"{option.name.replace('_', ' ')} {value}")
+        return f"{self.target} ({', '.join(changed)})" if changed else self.target
+
+    @property
     def rate_hz(self) -> float:
         return float(self.summary["rate_hz"])
 

@@ -56,7 +56,7 @@ def table2_rows(runs: list[Run]) -> list[Table2Row]:
     for at, run in enumerate(runs):
         truth = run.tracking_true
         pose, errors = (POSE_FED_BACK, run.tracking) if truth is None else (POSE_TRUE, truth)
-        rows.append(Table2Row(run.name, run.target, run.robot, run.trajectory, run.solver, pose,
+        rows.append(Table2Row(run.name, run.setting, run.robot, run.trajectory, run.solver, pose,
                               tuple(errors[key] for key in TRACKING_KEYS)))
         last_of_group = at + 1 == len(runs) or runs[at + 1].trajectory != run.trajectory
         if run.trajectory in PAPER_TABLE2 and last_of_group:
