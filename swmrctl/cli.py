@@ -207,14 +207,14 @@ def report_command(
     fmt: str = typer.Option("png", "--format", help="Figure format: png, svg or pdf."),
     animate: bool = typer.Option(False, "--animate", help="Also write animation.gif of the robot following the reference."),
 ) -> None:
-    """Write the paper's kind of figures and Table II from run folders."""
+    """Write the paper's kind of figures and Table II from run folders (several: overlaid, one colour each)."""
     from .report import RunFolderError, make_report
 
     with _exit_status():
         if fmt not in ("png", "svg", "pdf"):
             raise BadInput(f"--format must be png, svg or pdf, got '{fmt}'")
         try:
-            folder = make_report(list(runs), out=out, fmt=fmt, animate=animate)
+            folder = make_report(list(runs), out=out, fmt=fmt, animate=animate, overlay=len(runs) > 1)
         except RunFolderError as exc:
             raise BadInput(str(exc)) from exc
     typer.echo(f"report written to {folder}")

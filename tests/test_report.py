@@ -273,23 +273,47 @@ def _has_unit(label: str) -> bool:
 
 def test_wheel_velocities_figure_has_one_line_per_wheel_bounds_and_shading(run):
     figure = wheel_velocities_figure(run)
-    ax_drive, ax_steer = figure.axes
+    ax_drive, ax_steer, strip = figure.axes
     assert "[m/s]" in ax_drive.get_ylabel() and "[rad/s]" in ax_steer.get_ylabel()
     assert ax_steer.get_xlabel() == "time [s]"
     for ax, limit in ((ax_drive, "drive_velocity"), (ax_steer, "steer_velocity")):
         wheels = [line for line in ax.lines if line.get_gid() == "wheel"]
-        assert [line.get_label() for line in wheels] == ["wheel 1", "wheel 2", "wheel 3", "wheel 4"]
+        # The MPO-700's wheels by where the robot file puts them, in its order.
+        assert [line.get_label() for line in wheels] == ["front-right", "front-left", "rear-left", "rear-right"]
         assert [to_rgba(line.get_color()) for line in wheels] == [to_rgba(wheel_colour(i)) for i in range(4)]
         assert _dashed_levels(ax) == set(LIMITS[limit])
-        shaded = {patch.get_gid().split(":")[1] for patch in _gid_patches(ax, "state:")}
-        assert shaded == set(STATE_COLOURS)
+        assert not _gid_patches(ax, "state:")  # the states are in the strip, not blended with the ICR's blue
         icr = _gid_patches(ax, "icr-infinity")
         assert icr and all(to_rgba(p.get_facecolor())[:3] == to_rgba(ICR_INFINITY_COLOUR)[:3] for p in icr)
-    assert "mpo700" in figure.get_suptitle() and "circle-tangent" in figure.get_suptitle()
-    assert "clarabel-rti" in figure.get_suptitle()
+    bands = _gid_patches(strip, "state:")
+    assert {patch.get_gid().split(":")[1] for patch in bands} == set(STATE_COLOURS)
+    assert all(patch.get_alpha() in (None, 1.0) for patch in bands)  # opaque
+    colour = {patch.get_gid().split(":")[1]: to_rgba(patch.get_facecolor()) for patch in bands}
+    assert colour["Starting"] == colour["Stopping"]  # shaded alike, as the paper's green areas
+    assert len(set(colour.values())) == len(colour) - 1
+    title = figure.get_suptitle()
+    assert "mpo700" in title and "circle-tangent" in title and "clarabel-rti" in title and "target sim" in title
     legend_texts = {text.get_text() for legend in figure.legends for text in legend.get_texts()}
-    assert {"wheel 1", "bound", "Moving", "Stopping"} <= legend_texts
+    assert {"front-right", "bound", "Moving", "Starting / Stopping", "Ready"} <= legend_texts
     assert any(text.startswith("ICR at infinity") for text in legend_texts)
+
+
+def test_a_run_without_stopping_is_titled_as_the_ablation_and_marks_its_safety_stop(tmp_path):
+    from swmrctl.report.timeline import SAFETY_STOP
+
+    folder = write_run(tmp_path / "without-stopping")
+    summary = json.loads((folder / "summary.json").read_text())
+    summary |= {"without": ["stopping"], "moving_ended_by": "overrun_safety_stop",
+                "events": [{"t": 0.04, "event": "reference overrun: safety stop"}]}
+    (folder / "summary.json").write_text(json.dumps(summary))
+    figure = wheel_velocities_figure(load_run(folder))
+    assert "without Stopping (ablation)" in figure.get_suptitle()
+    ax_drive, ax_steer, strip = figure.axes
+    assert all(any(line.get_gid() == "safety-stop" and line.get_xdata()[0] == 0.04 for line in ax.lines)
+               for ax in (ax_drive, ax_steer))
+    legend_texts = {text.get_text() for legend in figure.legends for text in legend.get_texts()}
+    assert "Stopping" not in " ".join(legend_texts) and SAFETY_STOP in legend_texts
+    assert any(text.startswith("safety stop (t = 0.04 s)") for text in legend_texts)
 
 
 def test_icr_highlight_covers_the_straight_start_and_only_where_kappa_is_near_zero(run):
@@ -321,19 +345,22 @@ def test_no_icr_highlight_when_the_icr_never_goes_far(tmp_path):
 def test_wheel_velocities_figure_follows_the_number_of_wheels(tmp_path, n_wheels):
     run = load_run(write_run(tmp_path / "run", n_wheels=n_wheels, moving_seconds=1.0))
     for ax in wheel_velocities_figure(run).axes:
-        assert len([line for line in ax.lines if line.get_gid() == "wheel"]) == n_wheels
+        if ax.get_gid() != "fsm-strip":
+            assert len([line for line in ax.lines if line.get_gid() == "wheel"]) == n_wheels
 
 
 def test_inputs_errors_figure_shows_inputs_and_errors_with_units(run):
     figure = inputs_errors_figure([run])
-    labels = [ax.get_ylabel() for ax in figure.axes]
+    *data, strip = figure.axes
+    assert strip.get_gid() == "fsm-strip" and _gid_patches(strip, "state:")
+    labels = [ax.get_ylabel() for ax in data]
     assert len(labels) == 5
     for symbol in ("$a$", r"$a_\omega$", r"$\omega_1$", "$e_p$", r"$e_\theta$"):
         assert any(symbol in label for label in labels), symbol
     assert all(_has_unit(label) for label in labels)
     assert {ax.get_xlabel() for ax in (figure.axes[2], figure.axes[4])} == {"time [s]"}
-    for ax in figure.axes:
-        assert _gid_patches(ax, "state:")
+    for ax in data:
+        assert _gid_patches(ax, "icr-infinity") and not _gid_patches(ax, "state:")
     ax_a = figure.axes[0]
     assert _dashed_levels(ax_a) == set(LIMITS["drive_acceleration"])
     np.testing.assert_allclose(figure.axes[3].lines[0].get_ydata(), run.columns["e_p"])
@@ -370,7 +397,7 @@ def test_path_figure_draws_paths_snapshots_wheels_and_icr(run):
     assert min(np.hypot(*(line.get_xydata()[0] - centre)) for line in icrs) < 0.2
     assert len([line for line in ax.lines if line.get_gid() == "icr-ray"]) == 4 * len(icrs)
     legend_texts = {text.get_text() for legend in figure.legends for text in legend.get_texts()}
-    assert {"reference", "actual", "wheel 4"} <= legend_texts
+    assert {"reference", "actual", "rear-right"} <= legend_texts
 
 
 def test_wheel_colours_match_across_figures(run):
@@ -381,7 +408,7 @@ def test_wheel_colours_match_across_figures(run):
 
 def test_step_time_figure_marks_p50_and_p99(run):
     figure = step_time_figure([run])
-    ax_step, ax_solve = figure.axes
+    ax_step, ax_solve, series = figure.axes
     assert ax_step.get_xlabel() == "control step time [ms]" and ax_solve.get_xlabel() == "solve time [ms]"
     for ax, column in ((ax_step, "step_ms"), (ax_solve, "solve_ms")):
         values = run.columns[column][np.isfinite(run.columns[column])]
@@ -391,6 +418,14 @@ def test_step_time_figure_marks_p50_and_p99(run):
         assert p99.get_xdata()[0] == pytest.approx(np.percentile(values, 99))
         assert ax.patches  # the histogram
     assert "13.3 ms" in ax_step.get_title()
+    # The control period on the histogram and on the series of every step, the steps beyond it counted.
+    (period,) = [line for line in ax_step.lines if line.get_gid() == "period"]
+    assert period.get_xdata()[0] == pytest.approx(1000 / 75)
+    beyond = int(np.sum(run.columns["step_ms"] > 1000 / 75))
+    assert f"{beyond} steps beyond" in period.get_label()
+    (steps,) = [line for line in series.lines if line.get_gid() == "step-series"]
+    np.testing.assert_array_equal(steps.get_ydata(), run.columns["step_ms"])
+    assert [line.get_ydata()[0] for line in series.lines if line.get_gid() == "period"] == [pytest.approx(1000 / 75)]
 
 
 # --- Table II --------------------------------------------------------------------------------------------

@@ -30,10 +30,10 @@ class PlannedFigure:
 
 
 def make_report(run_dirs: list[Path], out: Path | None = None, fmt: str = "png", animate: bool = False,
-                overlay: bool | None = None, progress: bool = True) -> Path:
+                overlay: bool = False, progress: bool = True) -> Path:
     """Writes the report and returns its folder (default: <first run>/report when one run, else
-    ./report-<timestamp>). fmt in {png, svg, pdf} (ValueError otherwise). overlay (default: with several runs)
-    overlays the runs in shared figures where that reads better (errors over time, path in the plane, step
+    ./report-<timestamp>). fmt in {png, svg, pdf} (ValueError otherwise). overlay=True (`swmrctl report` of
+    several runs, `swmrctl compare`) overlays the runs in shared figures where that reads better (errors over time, path in the plane, step
     times), one colour per run; each run's wheel velocities stay a figure of their own. Raises RunFolderError for a bad run folder before
     writing anything."""
     if fmt not in FORMATS:
@@ -46,7 +46,7 @@ def make_report(run_dirs: list[Path], out: Path | None = None, fmt: str = "png",
     folder = Path(out)
     folder.mkdir(parents=True, exist_ok=True)
 
-    figures = _plan_figures(runs, len(runs) > 1 if overlay is None else overlay)
+    figures = _plan_figures(runs, overlay)
     animations = [_run_folder(runs, run) + ANIMATION_FILE for run in runs] if animate else []
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                   console=Console(stderr=True), disable=not progress) as bar:
