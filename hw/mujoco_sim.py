@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from swmrctl.estimation import WheelOdometry
-from swmrctl.interfaces import Measurement, Target, TargetOptionError, TargetUnavailable, WheelCommand
+from swmrctl.interfaces import Measurement, Target, TargetOptionError, TargetUnavailable, WheelCommand, install_hint
 from swmrctl.kinematics import WheelKinematics
 
 from .sim import check_non_negative
@@ -82,7 +82,7 @@ def _import_mujoco():
         import mujoco
     except ImportError:
         raise TargetUnavailable(
-            "target 'mujoco' needs the package mujoco; install it with: pip install 'swmrctl[mujoco]'",
+            f"target 'mujoco' needs the package mujoco; install it with: {install_hint('mujoco')}",
             bad_input=True) from None
     return mujoco
 

@@ -24,13 +24,16 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import solvers as registry
+from hw.targets import TARGETS
 
 from .baselines import CONTROLLERS
 from .errors import BadInput, Interrupted, RunFailed
+from .interfaces import install_hint
 from .log_schema import SUMMARY_FILE
 
 TABLE2_TARGETS = ("sim", "mujoco")  # the targets Table II is measured on, those installed (module docstring)
-TARGET_PACKAGES = {"mujoco": "mujoco"}  # the package a target needs, beyond the core's
+# The package a target needs beyond the core's, from the targets' registry.
+TARGET_PACKAGES = {name: info.package for name, info in TARGETS.items() if info.package is not None}
 FIGURE_FORMAT = "png"
 
 
@@ -315,7 +318,7 @@ def _table2_markdown(loaded: dict, failures: dict, targets: tuple[str, ...]) -> 
     missing = [target for target in TABLE2_TARGETS if target not in targets]
     if missing:
         lines += [", ".join(f"No `{target}` rows: the package `{TARGET_PACKAGES[target]}` is not installed "
-                            f"(`pip install 'swmrctl[{target}]'`)." for target in missing), ""]
+                            f"(`{install_hint(TARGETS[target].extra)}`)." for target in missing), ""]
     lines += [table2_markdown(table2_rows([loaded[run] for run in runs if run in loaded])).rstrip("\n"), ""]
     failed = [f"`{run.name}` failed: {failures[run]}" for run in runs if run in failures]
     if failed:

@@ -200,9 +200,9 @@ def test_absent_backend_exits_2_naming_its_extra(name, monkeypatch, tmp_path):
     extra = solvers.BACKENDS[name].extra
     result = invoke("track", "--solver", name, "--out", str(tmp_path / "run"), "-q")
     assert result.exit_code == 2
-    assert f"swmrctl[{extra}]" in result.output
+    assert f"pip install -e '.[{extra}]'" in result.output
     assert not (tmp_path / "run").exists()
-    with pytest.raises(BadInput, match=rf"swmrctl\[{extra}\]"):
+    with pytest.raises(BadInput, match=rf"'\.\[{extra}\]'"):
         resolve_solvers(f"clarabel-rti,{name}")
     assert name not in resolve_solvers("all")
 

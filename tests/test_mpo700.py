@@ -104,7 +104,7 @@ def test_missing_cyclonedds_names_the_extra(monkeypatch):
     monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "cyclonedds" else find_spec(name, *a))
     result = invoke("track", "--target", "mpo700", "-q")
     assert result.exit_code == 2
-    assert "needs the package cyclonedds" in result.output and "pip install 'swmrctl[mpo700]'" in result.output
+    assert "needs the package cyclonedds" in result.output and "pip install -e '.[mpo700]'" in result.output
 
 
 # ------------------------------------------------------------------------------------------- a full run
