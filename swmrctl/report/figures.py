@@ -19,11 +19,10 @@ from matplotlib.patches import Patch, Polygon
 from ..interfaces import State
 from ..log_schema import deadline_misses
 from .run import Run
-from .timeline import (ICR_INFINITY_COLOUR, KAPPA_INFINITY, PERIOD_STYLE, STATE_COLOURS, STRIP_HEIGHT, ablation,
-                       add_strip, icr_at_infinity, icr_legend_handles, mark_safety_stop, shade_icr, state_legend_handles,
-                       state_strip, wheel_names)
-
-__all__ = ["ICR_INFINITY_COLOUR", "KAPPA_INFINITY", "STATE_COLOURS", "icr_at_infinity"]  # re-exported for readers
+from .timeline import (  # noqa: F401  (ICR_INFINITY_COLOUR, KAPPA_INFINITY, STATE_COLOURS, icr_at_infinity: for readers)
+    ICR_INFINITY_COLOUR, KAPPA_INFINITY, PERIOD_STYLE, STATE_COLOURS, STRIP_HEIGHT, ablation, add_strip, icr_at_infinity,
+    icr_legend_handles, mark_safety_stop, shade_icr, state_legend_handles, state_strip, wheel_names,
+)
 # An ICR further than this from the base gets no marker and no rays in the plane (log.csv's cells are empty
 # beyond log_schema.ICR_AT_INFINITY) [m].
 ICR_DRAW_DISTANCE = 10.0
