@@ -218,7 +218,8 @@ def track_command(opts: TrackOptions, target_values: dict | None = None) -> None
     if info.ros and (scenario.trajectory.start_pose is not None or scenario.trajectory.start_steering is not None):
         _warn("start_pose and start_steering of the trajectory file are ignored on a real robot: "
               "the run starts where the robot stands, with its wheels as they are")
-    folder = None if getattr(options, "dry_run", False) else _run_folder(opts, scenario)  # checked before anything moves
+    dry_run = info.ros and options.dry_run  # RosOptions: a ROS target's
+    folder = None if dry_run else _run_folder(opts, scenario)  # checked before anything moves
     try:
         target = make_target(opts.target, scenario, options)
     except BaseException as exc:
