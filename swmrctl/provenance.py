@@ -27,6 +27,7 @@ def provenance(options: dict | None, target, backend: str, started: float) -> di
     import solvers
 
     target_options = target.options
+    recorded = dataclasses.is_dataclass(target_options)
     packages = {"numpy": _version("numpy"), "casadi": _version("casadi")}
     info = solvers.BACKENDS.get(backend)
     if info is not None:
@@ -34,8 +35,8 @@ def provenance(options: dict | None, target, backend: str, started: float) -> di
     return {
         "command": shlex.join(["swmrctl", *sys.argv[1:]]) if _from_cli() else None,
         "options": _plain(options) if options is not None else None,
-        "target_options": _plain(dataclasses.asdict(target_options))
-        if dataclasses.is_dataclass(target_options) else None,
+        "target_options": _plain(dataclasses.asdict(target_options)) if recorded else None,
+        "target_settings": _plain(settings(target_options)) if recorded else {},
         "swmrctl": __version__,
         "git_commit": git_commit(),
         "python": platform.python_version(),
@@ -43,6 +44,14 @@ def provenance(options: dict | None, target, backend: str, started: float) -> di
         "machine": machine(),
         "started": time.strftime("%Y-%m-%dT%H:%M:%S%z", time.localtime(started)),
     }
+
+
+def settings(options) -> dict:
+    """The fields of a target's options (a dataclass) that differ from its class's defaults: what made this run's
+    target other than the plain one (the report names them in titles and Table II)."""
+    default = type(options)()
+    return {f.name: getattr(options, f.name) for f in dataclasses.fields(options)
+            if getattr(options, f.name) != getattr(default, f.name)}
 
 
 def _from_cli() -> bool:

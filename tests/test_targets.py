@@ -135,6 +135,10 @@ def test_a_run_says_how_it_was_made(tmp_path):
     assert options["trajectory"] == "line" and options["noise_steering"] == 0.001 and options["seed"] == 3
     assert options["mujoco_pose"] == "odometry" and options["target"] == "sim"  # defaults recorded too
     assert provenance["target_options"]["noise_steering"] == 0.001
+    assert provenance["target_settings"] == {"noise_steering": 0.001, "seed": 3}
+    from swmrctl.report.run import load_run
+
+    assert load_run(out).setting == "sim (noise steering 0.001, seed 3)"  # the report's titles and Table II
     assert provenance["swmrctl"] == __version__
     assert set(provenance["packages"]) == {"numpy", "casadi", "clarabel"} and all(provenance["packages"].values())
     assert provenance["machine"]["cores"] >= 1 and provenance["python"].count(".") == 2

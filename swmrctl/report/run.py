@@ -63,21 +63,14 @@ class Run:
 
     @property
     def setting(self) -> str:
-        """The target and the options that made it other than its default (summary.json's `provenance`), e.g.
-        `sim (steer lag 0.05, latency 1)`; the target alone when none did or the summary does not say."""
-        from hw.targets import TARGET_OPTIONS
-
+        """The target and what made it other than its default (summary.json's `provenance.target_settings`), e.g.
+        `sim (steer lag 0.05, latency steps 1)`; the target alone when nothing did or the summary does not say."""
         provenance = self.summary.get("provenance")
-        given = provenance.get("options") if isinstance(provenance, dict) else None
-        if not isinstance(given, dict):
+        changed = provenance.get("target_settings") if isinstance(provenance, dict) else None
+        if not isinstance(changed, dict) or not changed:
             return self.target
-        changed = []
-        for option in TARGET_OPTIONS:
-            value = given.get(option.name, option.default)
-            if self.target in option.targets and value is not None and value != option.default \
-                    and not (isinstance(option.default, tuple) and tuple(value) == option.default):
-                changed.append(f"{option.name.replace('_', ' ')} {value}")
-        return f"{self.target} ({', '.join(changed)})" if changed else self.target
+        words = ", ".join(f"{name.replace('_', ' ')} {value}" for name, value in changed.items())
+        return f"{self.target} ({words})"
 
     @property
     def rate_hz(self) -> float:
