@@ -1,6 +1,6 @@
 """How a run was made, for summary.json's `provenance` (docs/files.md): the command line and every option's value
 (the target's options included), swmrctl's version and git commit (when run from a checkout), the versions of
-Python and of the packages the numbers depend on, the machine, and the start time."""
+Python and of the packages the numbers depend on (numpy, casadi, the backend's and the target's), the machine, and the start time."""
 
 from __future__ import annotations
 
@@ -14,6 +14,8 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+
+from hw.targets import TARGETS
 
 from . import __version__
 
@@ -32,6 +34,9 @@ def provenance(options: dict | None, target, backend: str, started: float) -> di
     info = solvers.BACKENDS.get(backend)
     if info is not None:
         packages[info.package] = info.version()
+    target_info = TARGETS.get(target.name)
+    if target_info is not None and target_info.package is not None:  # mujoco, cyclonedds
+        packages[target_info.package] = _version(target_info.package)
     return {
         "command": shlex.join(["swmrctl", *sys.argv[1:]]) if _from_cli() else None,
         "options": _plain(options) if options is not None else None,

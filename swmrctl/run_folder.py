@@ -18,15 +18,13 @@ import re
 import shutil
 import tempfile
 import time
-from operator import itemgetter
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
 from .errors import BadInput, RunFailed
-from .log_schema import (ICR_AT_INFINITY, LOG_FILE, SUMMARY_FILE, TRUE_POSE_COLUMNS, WHEEL_COLUMN_PREFIXES,
-                         log_columns)
+from .log_schema import ICR_AT_INFINITY, LOG_FILE, SUMMARY_FILE, TRUE_POSE_COLUMNS, log_columns
 from .run import LogWriteFailed, StepRow
 
 FLUSH_INTERVAL = 1.0  # s between writes of log.csv
@@ -47,31 +45,37 @@ def _tidy(text: str) -> str:
     return _NOT_FINITE.sub("", _TRAILING_ZEROS.sub(r"\1", text))
 
 
+# Every cell of a log.csv row by its column (log_schema.log_columns: the one place their order is written), as an
+# expression of the step: its info `i`, its row `r`, the lists below; a wheel column `<prefix>_<k>` is item k - 1 of
+# the prefix's list, a true-pose column item j of `truth`.
+_CELLS = {"t": "r.t", "state": "i.state.value", "x": "chi[0]", "y": "chi[1]", "theta": "chi[2]", "x_ref": "ref[0]",
+          "y_ref": "ref[1]", "theta_ref": "ref[2]", "v1": "chi[4]", "omega": "chi[5]", "a": "u[0]",
+          "a_omega": "u[1]", "omega1": "u[2]", "step_ms": "r.step_ms", "solve_ms": "i.solve_ms", "kappa": "i.kappa",
+          "icr_x": "icr[0]", "icr_y": "icr[1]", "slip": "r.slip", "slack": "i.slack", "stg_ms": "i.stg_ms",
+          "linearise_ms": "i.linearise_ms", "e_p": "e_p", "e_theta": "e_theta",
+          **{name: f"truth[{j}]" for j, name in enumerate(TRUE_POSE_COLUMNS)}}
+_WHEEL_LISTS = {"beta": "r.cmd.beta", "steer_rate": "r.cmd.steer_rate", "drive_velocity": "r.cmd.drive_velocity"}
+
+
 class _RowCells:
     """A step's row of log.csv of an n-wheeled robot as the numbers of its cells (NaN: an empty cell), in the
-    order of log_schema.log_columns (the one place that order is written): the cells are made by name here."""
+    order of log_schema.log_columns: one function made once from _CELLS in that order (a row is formatted for
+    every step, so it is one tuple expression, not a lookup per cell)."""
 
     def __init__(self, n: int, truth: bool):
         self.columns = log_columns(n, true_pose=truth)
-        self.truth = truth
-        self.wheel_names = {prefix: [f"{prefix}_{i}" for i in range(1, n + 1)] for prefix in WHEEL_COLUMN_PREFIXES}
-        self.order = itemgetter(*self.columns)
-
-    def values(self, r: StepRow, e_p: float, e_theta: float, icr: tuple[float, float]) -> tuple:
-        i = r.info
-        chi, ref, u = i.chi.tolist(), i.ref_pose.tolist(), i.u.tolist()
-        cells = {"t": r.t, "state": i.state.value, "x": chi[0], "y": chi[1], "theta": chi[2], "x_ref": ref[0],
-                 "y_ref": ref[1], "theta_ref": ref[2], "v1": chi[4], "omega": chi[5], "a": u[0], "a_omega": u[1],
-                 "omega1": u[2], "step_ms": r.step_ms, "solve_ms": i.solve_ms, "kappa": i.kappa, "icr_x": icr[0],
-                 "icr_y": icr[1], "slip": r.slip, "slack": i.slack, "stg_ms": i.stg_ms,
-                 "linearise_ms": i.linearise_ms, "e_p": e_p, "e_theta": e_theta}
-        names = self.wheel_names
-        cells.update(zip(names["beta"], r.cmd.beta.tolist()))
-        cells.update(zip(names["steer_rate"], r.cmd.steer_rate.tolist()))
-        cells.update(zip(names["drive_velocity"], r.cmd.drive_velocity.tolist()))
-        if self.truth:
-            cells.update(zip(TRUE_POSE_COLUMNS, r.true_pose.tolist()))
-        return self.order(cells)
+        cells = []
+        for name in self.columns:
+            prefix, _, k = name.rpartition("_")
+            cells.append(_CELLS[name] if name in _CELLS else f"{prefix}[{int(k) - 1}]")
+        lists = "".join(f"    {prefix} = {source}.tolist()\n" for prefix, source in _WHEEL_LISTS.items())
+        source = ("def values(r, e_p, e_theta, icr):\n    i = r.info\n    chi, ref, u = i.chi.tolist(), "
+                  "i.ref_pose.tolist(), i.u.tolist()\n" + lists
+                  + ("    truth = r.true_pose.tolist()\n" if truth else "")
+                  + f"    return ({', '.join(cells)},)\n")
+        namespace: dict = {}
+        exec(compile(source, f"<log.csv row of {n} wheels>", "exec"), namespace)
+        self.values = namespace["values"]
 
     def format(self) -> str:
         """The "%" format of a row: every number with 9 decimals (tidied when the rows are written: `_tidy`), the

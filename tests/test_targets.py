@@ -162,3 +162,17 @@ def test_simulator_is_made_from_the_robot_file():
     sim = Simulator.for_run(robot, np.zeros(3), np.zeros(3), SimOptions(latency_steps=1))
     assert sim.period == pytest.approx(1 / robot.control.rate_hz) and sim.options.latency_steps == 1
     assert np.array_equal(sim.true_pose(), np.zeros(3))
+
+
+def test_log_icr_cells_are_empty_beyond_the_stated_distance():
+    """log.csv's icr_x, icr_y are empty at infinity (docs/files.md): here, beyond ICR_AT_INFINITY from the base."""
+    from types import SimpleNamespace
+
+    from swmrctl.log_schema import ICR_AT_INFINITY
+    from swmrctl.run_folder import _near
+
+    steps = [(SimpleNamespace(info=SimpleNamespace(chi=np.array([x, 0.0, 0.0]))), 0.0, 0.0) for x in (0.0, 5.0, 0.0)]
+    icr = np.array([[ICR_AT_INFINITY - 1.0, 0.0], [5.0, ICR_AT_INFINITY + 1.0], [np.nan, np.nan]])
+    near = _near(icr, steps)
+    assert near[0] == [ICR_AT_INFINITY - 1.0, 0.0] and all(np.isnan(near[1])) and all(np.isnan(near[2]))
+    assert icr[1, 1] == ICR_AT_INFINITY + 1.0  # the caller's array is left alone
