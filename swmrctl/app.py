@@ -44,6 +44,7 @@ class TrackOptions:
     quiet: bool = False  # no progress bar, no table
     controller: str = "nmpc"  # who is in charge in Moving: one of baselines.CONTROLLERS
     without: tuple[str, ...] = ()  # FSM states removed (ablations): starting, stopping
+    strict: bool = False  # refuse (bad input) a reference that `swmrctl check` finds infeasible
 
 
 TARGETS = ("sim", "mujoco", "mpo700", "ros2-control")
@@ -65,6 +66,7 @@ class Scenario:
     tracker: Tracker
     start_pose: np.ndarray
     start_beta: np.ndarray
+    feasibility: dict | None = None  # `swmrctl check` of the reference (Feasibility.as_json), once asked: feasibility_of
 
 
 def check_controller(controller: str, without=()) -> None:
@@ -94,7 +96,7 @@ def build_scenario(robot_ref, trajectory_ref, solver: str, *, controller: str = 
     if traj.start_steering is not None and len(traj.start_steering) != robot.n:
         raise traj.error("start_steering",
                          f"has {len(traj.start_steering)} angles but robot '{robot.name}' has {robot.n} wheels")
-    reference = build_reference(traj)
+    reference = build_reference(traj, robot)
     controller_parts = Controller(robot, solver)
     tracker = Tracker(controller_parts, reference, moving=controller, without=frozenset(without))
     pose = np.asarray(traj.start_pose if traj.start_pose is not None else reference.start_pose(), float)
@@ -172,7 +174,7 @@ def execute(scenario: Scenario, target: Target, solver: str, target_name: str, p
     # what `auto` picked, or the backend asked for; none when the NMPC is not in charge of Moving
     used = scenario.controller.backend.name if tr.moving == "nmpc" else "none"
     meta = {"robot": scenario.robot.name, "trajectory": scenario.trajectory.name, "solver": used, "target": target_name,
-            **controller_meta(tr)}
+            **controller_meta(tr), "reference": reference_meta(scenario)}
     if used not in (solver, "none"):
         meta["solver_requested"] = solver
     summary = summarize(log, tr, meta)
@@ -212,6 +214,26 @@ def run_into(folder: RunFolder, scenario: Scenario, target: Target, solver: str,
     return log, summary
 
 
+def feasibility_of(scenario: Scenario) -> dict:
+    """`swmrctl check` of the scenario's reference (swmrctl.feasibility), asked once."""
+    if scenario.feasibility is None:
+        from .feasibility import check
+
+        scenario.feasibility = check(scenario.robot, scenario.reference,
+                                     start_steering=scenario.trajectory.start_steering).as_json()
+    return scenario.feasibility
+
+
+def reference_meta(scenario: Scenario) -> dict:
+    """The summary's record of the reference: its duration, whether the check found it feasible (the worst point,
+    the fastest feasible duration, where it passes near a singularity) and how far a smoothed path is from the
+    given points."""
+    found = feasibility_of(scenario)
+    meta = {key: found[key] for key in ("feasible", "duration_s", "worst", "fastest_duration_s", "near_singular")}
+    meta["deviation"] = scenario.reference.deviation
+    return meta
+
+
 def controller_meta(tracker: Tracker) -> dict:
     """The summary's record of who was in charge in Moving and what the FSM was without."""
     from .tracker.fsm import differences
@@ -246,6 +268,7 @@ def track_command(opts: TrackOptions, *, sim: SimOptions, ros: RosOptions,
                                  or scenario.trajectory.start_steering is not None):
         _warn("start_pose and start_steering of the trajectory file are ignored on a real robot: "
               "the run starts where the robot stands, with its wheels as they are")
+    _check_reference(scenario, opts.strict)
     folder = None if ros.dry_run else _run_folder(opts, scenario)  # checked before anything moves
     try:
         target = make_target(opts.target, scenario, sim=sim, mujoco=mujoco, ros=ros)
@@ -282,6 +305,21 @@ def track_command(opts: TrackOptions, *, sim: SimOptions, ros: RosOptions,
         report = make_report([out], out=out / "report", progress=not opts.quiet)
         if not opts.quiet:
             print(f"report written to {report}")
+
+
+def _check_reference(scenario: Scenario, strict: bool) -> None:
+    """`swmrctl check` before anything moves: a warning when the reference asks the wheels for more than their
+    limits or passes near a singularity; with `strict` an infeasible reference is bad input."""
+    from .feasibility import Feasibility
+
+    found = feasibility_of(scenario)
+    if found["feasible"] and not found["near_singular"]:
+        return
+    text = Feasibility(**{k: v for k, v in found.items() if k != "peak_fraction"},
+                       peak=found["peak_fraction"]).describe()
+    if strict and not found["feasible"]:
+        raise BadInput(f"trajectory {scenario.trajectory.source}: {text} (--strict refuses it)")
+    _warn(f"trajectory {scenario.trajectory.source}: {text}")
 
 
 def _run_folder(opts: TrackOptions, scenario: Scenario) -> RunFolder:

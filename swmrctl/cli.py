@@ -85,6 +85,8 @@ def track(
     mujoco_torsion: float = typer.Option(0.0, help="mujoco: torsional friction coefficient of the wheel contact in m (0: none)."),
     mujoco_payload: float = typer.Option(0.0, help="mujoco: payload mass on the base in kg."),
     mujoco_payload_offset: tuple[float, float, float] = typer.Option((0.0, 0.0, 0.0), help="mujoco: the payload's position X Y Z on the base in m (from the centre, at floor level)."),
+    strict: bool = typer.Option(False, "--strict", help="Refuse (exit 2) a reference that `swmrctl check` finds "
+                                "beyond the wheel limits, instead of warning."),
 ) -> None:
     """Track a trajectory with FSM + NMPC and write the run folder (summary.json, log.csv). Exit status 0: the
     trajectory was tracked; 1: the run failed or did not track it (the summary's result says why); 2: bad input."""
@@ -97,7 +99,8 @@ def track(
     with _exit_status():
         track_command(
             TrackOptions(robot=robot, trajectory=trajectory, solver=solver, target=target, out=out, force=force,
-                         report=report, quiet=quiet, controller=controller, without=tuple(without or ())),
+                         report=report, quiet=quiet, controller=controller, without=tuple(without or ()),
+                         strict=strict),
             sim=SimOptions(steer_lag=steer_lag, drive_lag=drive_lag, latency_steps=latency,
                            noise_position=noise_position, noise_heading=noise_heading,
                            noise_steering=noise_steering, noise_drive=noise_drive, seed=seed),
@@ -106,6 +109,26 @@ def track(
                                  torsion=mujoco_torsion, payload_mass=mujoco_payload,
                                  payload_offset=tuple(mujoco_payload_offset)),
         )
+
+
+@app.command("check")
+def check_command(
+    robot: str = typer.Option("mpo700", help="Robot file or shipped name."),
+    trajectory: str = typer.Option("quick-slalom", help="Trajectory file or shipped name."),
+    json_file: Optional[Path] = typer.Option(None, "--json", help="Also write the result to this JSON file."),
+    margin: Optional[float] = typer.Option(None, help="Fraction of each limit kept free (default: the robot's "
+                                           "nmpc.bound_margin)."),
+) -> None:
+    """Whether the reference asks any wheel for more than its limits (driving velocity, drive acceleration, steering
+    rate), where it passes near a singularity, and the shortest feasible duration of its path and profile. Nothing
+    moves. Exit status 0: feasible; 1: infeasible; 2: bad input."""
+    from .feasibility import run_check
+
+    with _exit_status():
+        text, feasible = run_check(robot, trajectory, json_file, margin)
+        typer.echo(text)
+    if not feasible:
+        raise typer.Exit(1)
 
 
 @app.command("solvers")

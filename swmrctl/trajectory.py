@@ -16,6 +16,8 @@ import numpy as np
 if TYPE_CHECKING:  # scipy.interpolate takes ~1 s to import: only trajectories with splines pay for it
     from scipy.interpolate import BSpline
 
+    from .config import RobotConfig, Samples
+
 from .config import (
     CirclePath,
     LemniscatePath,
@@ -23,6 +25,7 @@ from .config import (
     OrientationConfig,
     SamplesPath,
     SlalomPath,
+    SmoothingConfig,
     TimingConfig,
     TrajectoryConfig,
     WaypointsPath,
@@ -35,6 +38,10 @@ __all__ = ["Reference", "build_reference"]
 _GRID = np.linspace(0.0, 1.0, 20001)
 # Inward/outward headings are undefined at the center; closer than this they turn too fast to follow.
 _CENTER_CLEARANCE = 1e-3
+# A path that starts at rest in s (samples with their own times that begin at rest) leaves its start along the
+# secant to where it is first this far away (metres, a radian of heading counting as _HEADING_LENGTH metres).
+_DEPARTURE_LENGTH = 0.02
+_HEADING_LENGTH = 0.1
 
 PathDerivatives = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # p, p′, p″, p‴: each (m, 2)
 HeadingDerivatives = tuple[np.ndarray, np.ndarray, np.ndarray]  # θ, θ′, θ″: each (m,)
@@ -147,7 +154,8 @@ class _Line:
 
 @dataclass(frozen=True)
 class _SplinePath:
-    """A degree-5 interpolating spline (C4) through points; fewer than 6 points give one polynomial."""
+    """A degree-5 spline (C4) through points, or within the smoothing tolerance of them (path_fit); fewer than 6
+    points give one polynomial."""
 
     spline: BSpline
     center = None
@@ -156,13 +164,56 @@ class _SplinePath:
         return tuple(self.spline(s, nu) for nu in range(4))
 
 
-def _interpolant(s: np.ndarray, values: np.ndarray) -> BSpline:
-    from scipy.interpolate import make_interp_spline
+def _fitted(u: np.ndarray, points: np.ndarray, smoothing: SmoothingConfig | None) -> BSpline:
+    """The spline of the points (m, 2) over u: interpolating without smoothing, else within its tolerance of each
+    point (each coordinate within tolerance/√2)."""
+    from .path_fit import interpolant, smooth_columns
 
-    return make_interp_spline(s, values, k=min(5, len(s) - 1))
+    if smoothing is None or smoothing.tolerance == 0:
+        return interpolant(u, points)
+    return smooth_columns(u, points, smoothing.tolerance / math.sqrt(2.0))
 
 
-def _path(cfg: TrajectoryConfig, samples: np.ndarray | None) -> _Path:
+def _chord(points: np.ndarray) -> np.ndarray:
+    """The chord-length parameter of consecutive distinct points, normalised to [0, 1]."""
+    chord = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
+    return chord / chord[-1]
+
+
+@dataclass(frozen=True)
+class _SampleFit:
+    """What a samples CSV gives the reference: its rows' path parameters, their positions and headings (None when an
+    orientation mode gives the heading) and the smoothing that applies."""
+
+    u: np.ndarray
+    xy: np.ndarray
+    theta: np.ndarray | None
+    smoothing: SmoothingConfig
+    duration: float | None  # the rows' own span, None when `timing` re-times them
+
+
+def _sample_fit(cfg: TrajectoryConfig, samples: Samples, follow_theta: bool) -> _SampleFit:
+    """Own times (no `timing`): s = the rows' times normalised. Re-timed, or without times: the geometric
+    chord-length parameter of the rows (x, y, and the heading followed, a radian as _HEADING_LENGTH metres), rows
+    that repeat the one before dropped; so the path, and the direction it leaves its start in, are the rows'
+    geometry whatever timing is put on top."""
+    smoothing = cfg.smoothing or SmoothingConfig()
+    theta = None
+    if follow_theta:
+        theta = np.unwrap(samples.theta)
+        theta += _wrap(theta[0]) - theta[0]
+    if cfg.timing is None:
+        t = samples.t
+        return _SampleFit((t - t[0]) / (t[-1] - t[0]), samples.xy, theta, smoothing, float(t[-1] - t[0]))
+    pose = samples.xy if theta is None else np.column_stack([samples.xy, _HEADING_LENGTH * theta])
+    keep = np.concatenate([[True], np.linalg.norm(np.diff(pose, axis=0), axis=1) > 1e-9])
+    if keep.sum() < 2:
+        raise cfg.error("orientation", "the samples' positions never change: leave orientation out to follow their "
+                                       "theta")
+    return _SampleFit(_chord(pose[keep]), samples.xy[keep], None if theta is None else theta[keep], smoothing, None)
+
+
+def _path(cfg: TrajectoryConfig, samples: _SampleFit | None) -> _Path:
     path = cfg.path
     if isinstance(path, CirclePath):
         return _Circle(np.array(path.center), path.radius, path.start_angle, path.turns)
@@ -174,16 +225,9 @@ def _path(cfg: TrajectoryConfig, samples: np.ndarray | None) -> _Path:
         return _Line(np.array(path.from_), np.array(path.to))
     if isinstance(path, WaypointsPath):
         points = np.array(path.points)
-        chord = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
-        return _SplinePath(_interpolant(chord / chord[-1], points))
+        return _SplinePath(_fitted(_chord(points), points, cfg.smoothing))
     assert isinstance(path, SamplesPath) and samples is not None
-    return _SplinePath(_interpolant(_sample_parameter(samples), samples[:, 1:3]))
-
-
-def _sample_parameter(samples: np.ndarray) -> np.ndarray:
-    """The samples' times normalised to s ∈ [0, 1]."""
-    t = samples[:, 0]
-    return (t - t[0]) / (t[-1] - t[0])
+    return _SplinePath(_fitted(samples.u, samples.xy, samples.smoothing))
 
 
 # --------------------------------------------------------------------------------------- headings
@@ -246,13 +290,15 @@ class _SplineHeading:
         return tuple(self.spline(s, nu) for nu in range(3))
 
 
-def _heading(cfg: TrajectoryConfig, path: _Path, duration: float, samples: np.ndarray | None) -> _Heading:
-    orientation = cfg.orientation
+def _heading(cfg: TrajectoryConfig, orientation: OrientationConfig | None, path: _Path, duration: float,
+             samples: _SampleFit | None) -> _Heading:
     if orientation is None:
-        assert isinstance(cfg.path, SamplesPath) and samples is not None
-        theta = np.unwrap(samples[:, 3])
-        theta += _wrap(theta[0]) - theta[0]
-        return _SplineHeading(_interpolant(_sample_parameter(samples), theta))
+        assert samples is not None and samples.theta is not None
+        from .path_fit import ColumnSpline, interpolant, smooth_column
+
+        if samples.smoothing.angle == 0:
+            return _SplineHeading(interpolant(samples.u, samples.theta))
+        return _SplineHeading(ColumnSpline((smooth_column(samples.u, samples.theta, samples.smoothing.angle),), True))
     if orientation.mode == "fixed":
         return _Constant(_wrap(orientation.offset))
     if orientation.mode == "rate":
@@ -353,19 +399,36 @@ class Reference:
     """A reference pose trajectory over t ∈ [0, duration], at rest at its start pose before and at its
     final pose after."""
 
-    def __init__(self, name: str, duration: float, path: _Path, heading: _Heading, timing: _Timing, departure: float):
+    def __init__(self, name: str, duration: float, path: _Path, heading: _Heading, timing: _Timing,
+                 direction: np.ndarray | None = None, deviation: dict | None = None):
         self.name = name
         self.duration = duration
         self._path = path
         self._heading = heading
         self._timing = timing
-        self._departure = departure  # the s at which the reference starts moving
+        # the unit direction in which the reference leaves its start (default: z′ at s = 0)
+        self._direction = _start_direction(self._geometry) if direction is None else direction
+        # samples and smoothed waypoints: how far the path is from the given points, {"position_m", "heading_rad"}
+        self.deviation = deviation
 
     def _geometry(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """z(s), z′(s), z″(s), each (m, 3)."""
         path = self._path(s)
         theta = self._heading(s, path)
         return tuple(np.column_stack([path[k], theta[k]]) for k in range(3))
+
+    def geometry(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The pose z(s) and its first two derivatives in the path parameter s ∈ [0, 1], each (len(s), 3)."""
+        return self._geometry(np.asarray(s, dtype=float).reshape(-1))
+
+    def path_timing(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The timing law: s, ṡ, s̈ at the times t (1-D)."""
+        return self._timing(np.asarray(t, dtype=float).reshape(-1))
+
+    def retimed(self, timing: _Timing, duration: float, name: str | None = None) -> Reference:
+        """The same path and heading under another timing law."""
+        return Reference(name or self.name, duration, self._path, self._heading, timing, self._direction,
+                         self.deviation)
 
     def sample(self, t: np.ndarray | float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Pose z = (x, y, θ), its first and its second time derivative at the times t.
@@ -391,40 +454,84 @@ class Reference:
     def start_direction(self) -> np.ndarray:
         """Unit direction (ẋ, ẏ, θ̇), world frame, in which the reference leaves its start.
 
-        The path derivative d/ds where it starts moving, so it is defined even though the smooth profile
-        starts at rest: s = 0, or for samples that begin at rest the middle of their first moving interval.
+        From the path's geometry, whatever the timing on top (the smooth profile starts at rest): the path
+        derivative d/ds at s = 0, or where the path itself starts at rest in s (samples with their own times that
+        begin at rest) the secant to where it is first _DEPARTURE_LENGTH away.
         """
-        direction = self._geometry(np.array([self._departure]))[1][0]
-        return direction / np.linalg.norm(direction)
+        return self._direction.copy()
 
 
-def _departure(cfg: TrajectoryConfig, samples: np.ndarray | None) -> float:
-    if samples is None:
-        return 0.0
-    # Only the columns the reference follows: with an orientation mode the file's theta is ignored.
-    columns = [1, 2, 3] if cfg.orientation is None else [1, 2]
-    table = samples[:, columns]
-    moved = np.flatnonzero(np.any(table[1:] != table[0], axis=1))
-    if moved.size == 0:
+def _start_direction(geometry) -> np.ndarray:
+    z, z1, _ = geometry(_GRID)
+    scale = np.array([1.0, 1.0, _HEADING_LENGTH])
+    speed = np.linalg.norm(z1 * scale, axis=1)
+    if speed[0] > 1e-3 * speed.max():
+        return z1[0] / np.linalg.norm(z1[0])
+    away = np.linalg.norm((z - z[0]) * scale, axis=1)
+    far = np.flatnonzero(away >= min(_DEPARTURE_LENGTH, 0.5 * away.max()))
+    chord = z[far[0]] - z[0]
+    return chord / np.linalg.norm(chord)
+
+
+def _deviation(reference: Reference, fit: _SampleFit | None, waypoints: np.ndarray | None) -> dict | None:
+    """The largest distance of the path from the given points at their parameters (and of the heading followed)."""
+    if fit is None and waypoints is None:
+        return None
+    u, xy, theta = (fit.u, fit.xy, fit.theta) if fit is not None else (_chord(waypoints), waypoints, None)
+    z = reference.geometry(u)[0]
+    deviation = {"position_m": float(np.max(np.linalg.norm(z[:, :2] - xy, axis=1)))}
+    if theta is not None:
+        deviation["heading_rad"] = float(np.max(np.abs(z[:, 2] - theta)))
+    return deviation
+
+
+def _orientation(cfg: TrajectoryConfig, samples: Samples | None) -> OrientationConfig | None:
+    """The heading's mode; None: the samples' own theta column."""
+    if cfg.orientation is not None or samples is None:
+        return cfg.orientation
+    return None if samples.theta is not None else OrientationConfig()  # no theta column: tangent, as other paths
+
+
+def build_reference(cfg: TrajectoryConfig, robot: RobotConfig | None = None) -> Reference:
+    """The reference of a trajectory file; reads the CSV of a `samples` path. The `fastest` timing profile needs
+    the robot whose wheel limits it is fastest for. Raises ConfigError if that file is missing or malformed, if
+    the geometry makes the heading undefined, or if the fastest profile has no robot or no timing."""
+    samples = read_samples(cfg) if isinstance(cfg.path, SamplesPath) else None
+    orientation = _orientation(cfg, samples)
+    fit = _sample_fit(cfg, samples, orientation is None) if samples is not None else None
+    if samples is not None and orientation is not None:
+        _check_moves(cfg, fit)
+    fastest = cfg.timing is not None and cfg.timing.profile == "fastest"
+    if fastest and orientation is not None and orientation.mode == "rate":
+        raise cfg.error("orientation.mode", "mode rate turns at `rate` over the duration, which the fastest "
+                                            "profile finds only from the heading; use fixed, tangent, inward or "
+                                            "outward, or a timing with a duration")
+    if cfg.timing is not None:
+        duration = cfg.timing.duration if not fastest else 1.0  # the fastest profile's is found below
+    else:
+        duration = fit.duration
+    path = _path(cfg, fit)
+    heading = _heading(cfg, orientation, path, duration, fit)
+    waypoints = np.array(cfg.path.points) if isinstance(cfg.path, WaypointsPath) and cfg.smoothing else None
+    reference = Reference(cfg.name, duration, path, heading, _timing(cfg.timing, duration))
+    reference.deviation = _deviation(reference, fit, waypoints)
+    if fastest:
+        from .timing import fastest_reference
+
+        if robot is None:
+            raise cfg.error("timing.profile", "profile fastest times the path for a robot's wheel limits: it needs "
+                                              "the robot (as `swmrctl track` and `check` give it)")
+        try:
+            reference = fastest_reference(reference, robot, cfg.timing.margin)
+        except RuntimeError as exc:
+            raise cfg.error("timing.profile", f"no fastest timing within robot '{robot.name}''s limits: {exc}") \
+                from None
+    return reference
+
+
+def _check_moves(cfg: TrajectoryConfig, fit: _SampleFit) -> None:
+    """An orientation mode ignores the file's theta: the positions must change."""
+    if np.all(fit.xy == fit.xy[0]):
         raise cfg.error(
             "orientation", "the samples' positions never change: leave orientation out to follow their theta"
         )
-    k = int(moved[0])
-    if k == 0:
-        return 0.0
-    s = _sample_parameter(samples)
-    return 0.5 * (s[k] + s[k + 1])
-
-
-def build_reference(cfg: TrajectoryConfig) -> Reference:
-    """The reference of a trajectory file; reads the CSV of a `samples` path. Raises ConfigError if that
-    file is missing or malformed, or if the geometry makes the heading undefined."""
-    samples = read_samples(cfg) if isinstance(cfg.path, SamplesPath) else None
-    if cfg.timing is not None:
-        duration = cfg.timing.duration
-    else:
-        times = samples[:, 0]
-        duration = float(times[-1] - times[0])
-    path = _path(cfg, samples)
-    heading = _heading(cfg, path, duration, samples)
-    return Reference(cfg.name, duration, path, heading, _timing(cfg.timing, duration), _departure(cfg, samples))

@@ -16,7 +16,7 @@ status 2.
 from .errors import ROBOT_FILE, SAMPLES_FILE, TRAJECTORY_FILE, ConfigError
 from .hardware import DriveJoint, HardwareConfig, SteerJoint, TopicsConfig, WheelJoints, ros_name_problem
 from .robot import ControlConfig, Limits, MassConfig, NmpcConfig, RobotConfig, WheelPos, load_robot, robot_from_dict, shipped_robots
-from .samples import read_samples
+from .samples import Samples, read_samples
 from .trajectory import (
     CirclePath,
     LemniscatePath,
@@ -25,6 +25,7 @@ from .trajectory import (
     PathConfig,
     SamplesPath,
     SlalomPath,
+    SmoothingConfig,
     TimingConfig,
     TrajectoryConfig,
     WaypointsPath,
@@ -60,6 +61,8 @@ __all__ = [
     "PathConfig",
     "OrientationConfig",
     "TimingConfig",
+    "SmoothingConfig",
+    "Samples",
     "read_samples",
     "load_robot",
     "load_trajectory",

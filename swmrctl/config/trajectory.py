@@ -161,9 +161,11 @@ class OrientationConfig(Section):
 
 
 class TimingConfig(Section):
-    duration: In(DURATION)  # s
-    profile: Literal["constant", "smooth"] = "smooth"
-    ramp: In(Range(0.0, DURATION.high, "s"))  # s, length of the smooth start and end; default min(3, duration/4)
+    duration: In(DURATION) | None = None  # s; required but by the fastest profile, which finds its own
+    profile: Literal["constant", "smooth", "fastest"] = "smooth"
+    ramp: In(Range(0.0, DURATION.high, "s")) | None = None  # s, length of the smooth start and end; default min(3, duration/4)
+    # fastest: the fraction of each wheel bound the timing leaves free (default: the robot's nmpc.bound_margin)
+    margin: In(Range(0.0, 0.5, open_high=True)) | None = None
 
     @model_validator(mode="before")
     @classmethod
@@ -173,7 +175,17 @@ class TimingConfig(Section):
         return data
 
     @model_validator(mode="after")
-    def _ramp_fits(self) -> TimingConfig:
+    def _keys_of_profile(self) -> TimingConfig:
+        if self.profile == "fastest":
+            for key in ("duration", "ramp"):
+                if getattr(self, key) is not None and key in self.model_fields_set:
+                    raise invalid("is not used by the fastest profile, which finds the shortest timing itself", key)
+            self.duration = self.ramp = None
+            return self
+        if self.duration is None:
+            raise invalid(f"required key is missing (needed by profile {self.profile})", "duration")
+        if self.margin is not None:
+            raise invalid(f"is only used by profile fastest, not {self.profile}", "margin")
         if self.profile == "smooth" and not 0 < self.ramp <= self.duration / 2:
             raise invalid(
                 f"must be in (0, duration/2] = (0, {self.duration / 2:g}] for the smooth profile, "
@@ -181,6 +193,14 @@ class TimingConfig(Section):
                 "ramp",
             )
         return self
+
+
+class SmoothingConfig(Section):
+    """How far a `samples` or `waypoints` path may be smoothed off its given points (rounding a planner's corners,
+    a recording's noise) so that the wheels can follow it."""
+
+    tolerance: In(Range(0.0, 1.0, "m")) = 0.005  # m, the largest distance of the path from a given point
+    angle: In(Range(0.0, 1.0, "rad")) = 0.02  # rad, the same for the heading of samples that keep their theta
 
 
 class TrajectoryConfig(Section):
@@ -192,6 +212,8 @@ class TrajectoryConfig(Section):
     orientation: OrientationConfig | None = None
     # None only for samples, which then keep their own times.
     timing: TimingConfig | None = None
+    # None: samples are smoothed within the defaults, waypoints interpolated exactly.
+    smoothing: SmoothingConfig | None = None
     start_pose: Annotated[tuple[float, float, float], BeforeValidator(_pose)] | None = None  # simulator only
     start_steering: (
         Annotated[tuple[float, ...], BeforeValidator(vector("a list of 1 to 64 angles", None, ANGLE, WHEELS[1]))]
