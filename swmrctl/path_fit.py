@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 DEGREE = 5  # C4: the path's third derivative (the tangent heading's second) is continuous
-_SEARCH_STEPS = 40  # bisection steps on log(smoothing factor)
+_SEARCH_STEPS = 40  # bisection steps on log λ
 
 
 @dataclass(frozen=True)
@@ -35,44 +35,100 @@ def interpolant(u: np.ndarray, values: np.ndarray):
     return make_interp_spline(u, values, k=min(DEGREE, len(u) - 1))
 
 
-def _smoothing_spline(u: np.ndarray, values: np.ndarray, factor: float):
-    from scipy.interpolate import BSpline, UnivariateSpline
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # fitpack's notes on the knots it could not place
-        spline = UnivariateSpline(u, values, k=DEGREE, s=factor)
-    knots, coefficients, degree = spline._eval_args
-    return BSpline(knots, coefficients, degree)
-
-
 def smooth_column(u: np.ndarray, values: np.ndarray, tolerance: float):
-    """The smoothest degree-5 spline of values (m,) over u whose largest deviation from them is within `tolerance`
-    (bisection on fitpack's smoothing factor; interpolating when tolerance is 0 or the points are too few)."""
+    """The smoothing spline of values (m,) over u (cubic, least ∫f″² for its fit: scipy's make_smoothing_spline)
+    with the largest smoothing whose largest deviation from the values is within `tolerance` (bisection on log λ),
+    resampled densely by a quintic interpolant so that the path is C4 as the others are; interpolating when
+    tolerance is 0 or the points are too few."""
+    from scipy.interpolate import make_smoothing_spline
+
     exact = interpolant(u, values)
     if tolerance <= 0 or len(u) <= DEGREE + 1:
         return exact
+    span = float(u[-1] - u[0])
+
+    def fit(log_lam: float):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return make_smoothing_spline(u, values, lam=float(np.exp(log_lam)) * span**3)
 
     def within(spline) -> bool:
         return bool(np.max(np.abs(spline(u) - values)) <= tolerance)
 
-    high = len(u) * tolerance**2  # every point off by the tolerance
-    best = _smoothing_spline(u, values, high)
-    if within(best):
-        return best
-    low, best = np.log(high) - 30.0, exact
-    log_high = np.log(high)
-    for _ in range(_SEARCH_STEPS):
-        middle = 0.5 * (low + log_high)
-        candidate = _smoothing_spline(u, values, float(np.exp(middle)))
-        if within(candidate):
-            low, best = middle, candidate
-        else:
-            log_high = middle
-        if log_high - low < 0.05:
-            break
-    return best
+    low, high, best = -40.0, 20.0, None  # log λ (λ in units of span³)
+    top = fit(high)
+    if within(top):
+        best = top
+    else:
+        for _ in range(_SEARCH_STEPS):
+            middle = 0.5 * (low + high)
+            candidate = fit(middle)
+            if within(candidate):
+                low, best = middle, candidate
+            else:
+                high = middle
+            if high - low < 0.1:
+                break
+    if best is None:
+        return exact
+    dense = np.linspace(u[0], u[-1], max(_DENSE_POINTS, 8 * len(u)))
+    return interpolant(dense, best(dense))
 
 
 def smooth_columns(u: np.ndarray, values: np.ndarray, tolerance: float) -> ColumnSpline:
     """smooth_column of each column, within `tolerance` each."""
     return ColumnSpline(tuple(smooth_column(u, values[:, k], tolerance) for k in range(values.shape[1])))
+
+
+# A recording rests at its start and end while it moves slower than this fraction of its top speed: that head and
+# tail are dropped (their noise would be the direction the reference leaves in).
+REST_FRACTION = 0.02
+_DENSE_STEP = 0.01  # s: the recording's smoothed curve is resampled this densely (at least _DENSE_POINTS points)
+_DENSE_POINTS = 2000
+
+
+@dataclass(frozen=True)
+class Recording:
+    """A recording (rows with times) as a geometric path and a timing law.
+
+    path(u, nu) -> (m, k): the smoothed curve of the recorded columns over its own arc-length parameter u ∈ [0, 1]
+    (the heading's radian counted as `heading_length` metres); the timing table (step h from the departure) gives
+    u, u̇, ü at the recording's times: the file's own timing. deviation: the largest distance of the smoothed curve
+    from the rows (per column group)."""
+
+    path: object  # a BSpline of all k columns
+    h: float
+    u: np.ndarray
+    u_dot: np.ndarray
+    u_ddot: np.ndarray
+    deviation: np.ndarray  # (k,): the largest |difference| of each column from the rows, at their times
+
+    @property
+    def duration(self) -> float:
+        return self.h * (len(self.u) - 1)
+
+
+def recorded_path(t: np.ndarray, values: np.ndarray, tolerances: np.ndarray, weights: np.ndarray) -> Recording:
+    """Smooth each column of values (m, k) over the times t within its tolerance, drop the resting head and tail
+    (slower than REST_FRACTION of the top speed, the speed measured with `weights` on the columns), and
+    re-parametrise what is left by its arc length: a path whose derivative never vanishes where the recording
+    moves, and the recording's own timing along it."""
+    smooth = ColumnSpline(tuple(smooth_column(t, values[:, k], tolerances[k]) for k in range(values.shape[1])))
+    step = min(_DENSE_STEP, (t[-1] - t[0]) / _DENSE_POINTS)
+    grid = np.linspace(t[0], t[-1], int(round((t[-1] - t[0]) / step)) + 1)
+    rate, acceleration = smooth(grid, 1) * weights, smooth(grid, 2) * weights
+    speed = np.linalg.norm(rate, axis=1)
+    moving = np.flatnonzero(speed >= REST_FRACTION * speed.max())
+    span = slice(int(moving[0]), int(moving[-1]) + 1)
+    grid, rate, acceleration, speed = grid[span], rate[span], acceleration[span], speed[span]
+    # arc length by the trapezoid rule on the dense grid, and its rates: σ̇ = |ẋ|, σ̈ = ẋ·ẍ / |ẋ|
+    arc = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(grid))])
+    total = float(arc[-1])
+    u = arc / total
+    keep = np.concatenate([[True], np.diff(u) > 1e-12])
+    points = smooth(grid[keep])
+    path = interpolant(u[keep], points)
+    accel = np.einsum("ij,ij->i", rate, acceleration) / np.maximum(speed, 1e-300)
+    inside = np.clip(t, grid[0], grid[-1])
+    deviation = np.max(np.abs(smooth(inside) - values), axis=0)
+    return Recording(path, float(grid[1] - grid[0]), u, speed / total, accel / total, deviation)

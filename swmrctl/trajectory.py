@@ -182,35 +182,54 @@ def _chord(points: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class _SampleFit:
-    """What a samples CSV gives the reference: its rows' path parameters, their positions and headings (None when an
-    orientation mode gives the heading) and the smoothing that applies."""
+    """What a samples CSV gives the reference: the path of its positions (and of its headings, None when an
+    orientation mode gives the heading) over a geometric parameter, its own timing along them (None without
+    times), and how far they are from the rows."""
 
-    u: np.ndarray
+    path: object  # (s, nu) -> (m, 2)
+    heading: object | None  # (s, nu) -> (m,)
+    timing: object | None  # the file's own timing: s, ṡ, s̈ at t (timing.TabulatedTiming)
+    deviation: dict
     xy: np.ndarray
-    theta: np.ndarray | None
-    smoothing: SmoothingConfig
-    duration: float | None  # the rows' own span, None when `timing` re-times them
 
 
 def _sample_fit(cfg: TrajectoryConfig, samples: Samples, follow_theta: bool) -> _SampleFit:
-    """Own times (no `timing`): s = the rows' times normalised. Re-timed, or without times: the geometric
-    chord-length parameter of the rows (x, y, and the heading followed, a radian as _HEADING_LENGTH metres), rows
-    that repeat the one before dropped; so the path, and the direction it leaves its start in, are the rows'
-    geometry whatever timing is put on top."""
+    """Rows with times (a recording): smoothed in time within `smoothing`, the resting head and tail dropped, and
+    re-parametrised by arc length (path_fit.recorded_path), their own timing kept. Rows without times (a
+    planner's path): the chord-length parameter of the rows, rows that repeat the one before dropped, smoothed
+    within the tolerance. So the path, and the direction it leaves its start in, are the rows' geometry whatever
+    timing is put on top."""
+    from .path_fit import ColumnSpline, recorded_path, smooth_column
+    from .timing import TabulatedTiming
+
     smoothing = cfg.smoothing or SmoothingConfig()
     theta = None
     if follow_theta:
         theta = np.unwrap(samples.theta)
         theta += _wrap(theta[0]) - theta[0]
-    if cfg.timing is None:
-        t = samples.t
-        return _SampleFit((t - t[0]) / (t[-1] - t[0]), samples.xy, theta, smoothing, float(t[-1] - t[0]))
-    pose = samples.xy if theta is None else np.column_stack([samples.xy, _HEADING_LENGTH * theta])
-    keep = np.concatenate([[True], np.linalg.norm(np.diff(pose, axis=0), axis=1) > 1e-9])
+    pose = samples.xy if theta is None else np.column_stack([samples.xy, theta])
+    if samples.t is not None:
+        tolerances = np.array([smoothing.tolerance / math.sqrt(2.0)] * 2 + [smoothing.angle] * (theta is not None))
+        weights = np.array([1.0, 1.0] + [_HEADING_LENGTH] * (theta is not None))
+        recording = recorded_path(samples.t, pose, tolerances, weights)
+        deviation = {"position_m": float(np.hypot(*recording.deviation[:2]))}
+        heading = None
+        if theta is not None:
+            deviation["heading_rad"] = float(recording.deviation[2])
+            heading = ColumnSpline((lambda s, nu: recording.path(s, nu)[:, 2],), True)
+        timing = TabulatedTiming(recording.h, recording.u, recording.u_dot, recording.u_ddot)
+        return _SampleFit(lambda s, nu: recording.path(s, nu)[:, :2], heading, timing, deviation, samples.xy)
+    scaled = pose if theta is None else np.column_stack([samples.xy, _HEADING_LENGTH * theta])
+    keep = np.concatenate([[True], np.linalg.norm(np.diff(scaled, axis=0), axis=1) > 1e-9])
     if keep.sum() < 2:
         raise cfg.error("orientation", "the samples' positions never change: leave orientation out to follow their "
                                        "theta")
-    return _SampleFit(_chord(pose[keep]), samples.xy[keep], None if theta is None else theta[keep], smoothing, None)
+    u = _chord(scaled[keep])
+    path = _fitted(u, samples.xy[keep], smoothing)
+    heading = None
+    if theta is not None:
+        heading = ColumnSpline((smooth_column(u, theta[keep], smoothing.angle),), True)
+    return _SampleFit(path, heading, None, {}, samples.xy)
 
 
 def _path(cfg: TrajectoryConfig, samples: _SampleFit | None) -> _Path:
@@ -227,7 +246,7 @@ def _path(cfg: TrajectoryConfig, samples: _SampleFit | None) -> _Path:
         points = np.array(path.points)
         return _SplinePath(_fitted(_chord(points), points, cfg.smoothing))
     assert isinstance(path, SamplesPath) and samples is not None
-    return _SplinePath(_fitted(samples.u, samples.xy, samples.smoothing))
+    return _SplinePath(samples.path)
 
 
 # --------------------------------------------------------------------------------------- headings
@@ -293,12 +312,8 @@ class _SplineHeading:
 def _heading(cfg: TrajectoryConfig, orientation: OrientationConfig | None, path: _Path, duration: float,
              samples: _SampleFit | None) -> _Heading:
     if orientation is None:
-        assert samples is not None and samples.theta is not None
-        from .path_fit import ColumnSpline, interpolant, smooth_column
-
-        if samples.smoothing.angle == 0:
-            return _SplineHeading(interpolant(samples.u, samples.theta))
-        return _SplineHeading(ColumnSpline((smooth_column(samples.u, samples.theta, samples.smoothing.angle),), True))
+        assert samples is not None and samples.heading is not None
+        return _SplineHeading(samples.heading)
     if orientation.mode == "fixed":
         return _Constant(_wrap(orientation.offset))
     if orientation.mode == "rate":
@@ -474,14 +489,16 @@ def _start_direction(geometry) -> np.ndarray:
 
 
 def _deviation(reference: Reference, fit: _SampleFit | None, waypoints: np.ndarray | None) -> dict | None:
-    """The largest distance of the path from the given points at their parameters (and of the heading followed)."""
+    """How far the path is from the given points: a recording's smoothed curve from its rows at their times; a
+    planner's path from its rows (or smoothed waypoints) at their chord-length parameters."""
+    if fit is not None and fit.deviation:
+        return fit.deviation
     if fit is None and waypoints is None:
         return None
-    u, xy, theta = (fit.u, fit.xy, fit.theta) if fit is not None else (_chord(waypoints), waypoints, None)
-    z = reference.geometry(u)[0]
-    deviation = {"position_m": float(np.max(np.linalg.norm(z[:, :2] - xy, axis=1)))}
-    if theta is not None:
-        deviation["heading_rad"] = float(np.max(np.abs(z[:, 2] - theta)))
+    points = fit.xy if fit is not None else waypoints
+    distinct = np.concatenate([[True], np.linalg.norm(np.diff(points, axis=0), axis=1) > 1e-9])
+    z = reference.geometry(_chord(points[distinct]))[0]
+    deviation = {"position_m": float(np.max(np.linalg.norm(z[:, :2] - points[distinct], axis=1)))}
     return deviation
 
 
@@ -508,12 +525,14 @@ def build_reference(cfg: TrajectoryConfig, robot: RobotConfig | None = None) -> 
                                             "outward, or a timing with a duration")
     if cfg.timing is not None:
         duration = cfg.timing.duration if not fastest else 1.0  # the fastest profile's is found below
+        timing = _timing(cfg.timing, duration)
     else:
-        duration = fit.duration
+        timing = fit.timing
+        duration = timing.duration
     path = _path(cfg, fit)
     heading = _heading(cfg, orientation, path, duration, fit)
     waypoints = np.array(cfg.path.points) if isinstance(cfg.path, WaypointsPath) and cfg.smoothing else None
-    reference = Reference(cfg.name, duration, path, heading, _timing(cfg.timing, duration))
+    reference = Reference(cfg.name, duration, path, heading, timing)
     reference.deviation = _deviation(reference, fit, waypoints)
     if fastest:
         from .timing import fastest_reference
