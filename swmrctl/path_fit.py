@@ -46,11 +46,13 @@ def smooth_column(u: np.ndarray, values: np.ndarray, tolerance: float):
     if tolerance <= 0 or len(u) <= DEGREE + 1:
         return exact
     span = float(u[-1] - u[0])
+    weights = np.ones(len(u))
+    weights[[0, -1]] = 1e6  # the path starts and ends on the first and last point
 
     def fit(log_lam: float):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            return make_smoothing_spline(u, values, lam=float(np.exp(log_lam)) * span**3)
+            return make_smoothing_spline(u, values, w=weights, lam=float(np.exp(log_lam)) * span**3)
 
     def within(spline) -> bool:
         return bool(np.max(np.abs(spline(u) - values)) <= tolerance)
@@ -93,15 +95,14 @@ class Recording:
 
     path(u, nu) -> (m, k): the smoothed curve of the recorded columns over its own arc-length parameter u ∈ [0, 1]
     (the heading's radian counted as `heading_length` metres); the timing table (step h from the departure) gives
-    u, u̇, ü at the recording's times: the file's own timing. deviation: the largest distance of the smoothed curve
-    from the rows (per column group)."""
+    u, u̇, ü at the recording's times: the file's own timing."""
 
     path: object  # a BSpline of all k columns
     h: float
     u: np.ndarray
     u_dot: np.ndarray
     u_ddot: np.ndarray
-    deviation: np.ndarray  # (k,): the largest |difference| of each column from the rows, at their times
+    residuals: np.ndarray  # (m, k): the smoothed curve less the rows, at their times
 
     @property
     def duration(self) -> float:
@@ -130,5 +131,4 @@ def recorded_path(t: np.ndarray, values: np.ndarray, tolerances: np.ndarray, wei
     path = interpolant(u[keep], points)
     accel = np.einsum("ij,ij->i", rate, acceleration) / np.maximum(speed, 1e-300)
     inside = np.clip(t, grid[0], grid[-1])
-    deviation = np.max(np.abs(smooth(inside) - values), axis=0)
-    return Recording(path, float(grid[1] - grid[0]), u, speed / total, accel / total, deviation)
+    return Recording(path, float(grid[1] - grid[0]), u, speed / total, accel / total, smooth(inside) - values)

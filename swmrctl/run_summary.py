@@ -110,6 +110,7 @@ def summarize(log: RunLog, tracker: Tracker, meta: dict) -> dict:
         "singularity": {
             "min_joint_speed": float(np.min(steps["joint_speed"][moving])) if np.any(moving) else float("nan"),
             "steering_flips": int(np.sum(steps["flips"])),
+            "sign_epsilon": tracker.robot.nmpc.sign_epsilon,
         },
         "timing_ms": {
             "step_p50": _percentile(step_ms, 50),
@@ -136,8 +137,16 @@ def summarize(log: RunLog, tracker: Tracker, meta: dict) -> dict:
         "events": [{"t": round(t, 6), "event": e} for t, e in log.events],
         **log.counters,
     }
+    summary["singularity"]["near"] = near_singularity(summary)
     summary["result"] = result(summary, tracker, log)
     return summary
+
+
+def near_singularity(summary: dict) -> bool:
+    """Whether the run passed near a singularity: a joint slower than sign_epsilon in Moving, or steps that needed
+    the slack of the NMPC's softened constraints."""
+    sg = summary["singularity"]
+    return bool(sg["min_joint_speed"] < sg["sign_epsilon"] or summary["slack_steps"] > 0)
 
 
 def never_tracked(summary: dict) -> str | None:
@@ -193,6 +202,13 @@ def result(summary: dict, tracker: Tracker, log: RunLog) -> dict:
     if flips:
         reasons.append(f"{flips} steering flip{'s' if flips > 1 else ''} (a wheel commanded more than "
                        f"{FLIP_THRESHOLD:g} rad from where the previous command put it)")
+    tracking = summary["tracking"]
+    if ctl.track_distance is not None and tracking["e_p_max"] > ctl.track_distance:
+        reasons.append(f"its tracking error in Moving reached {tracking['e_p_max']:.3f} m (more than "
+                       f"control.track_distance {ctl.track_distance:g} m)")
+    if ctl.track_angle is not None and tracking["e_theta_max"] > ctl.track_angle:
+        reasons.append(f"its heading error in Moving reached {tracking['e_theta_max']:.3f} rad (more than "
+                       f"control.track_angle {ctl.track_angle:g} rad)")
     violations = summary["bounds"]["violations"]
     if violations:
         reasons.append(f"{violations} command{'s' if violations > 1 else ''} beyond the wheel limits (clamped)")

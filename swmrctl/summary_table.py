@@ -13,6 +13,40 @@ def _f(v, fmt="{:.4f}") -> str:
     return "-" if v is None else fmt.format(v)
 
 
+def _singularity_note(summary: dict) -> str:
+    """Whether the run kept clear of the wheels' singularities: every joint at sign_epsilon or more and no slack."""
+    sg = summary["singularity"]
+    epsilon = sg.get("sign_epsilon")
+    if epsilon is None:  # a summary written before the run recorded it
+        return ""
+    if sg.get("near"):
+        return f"near a singularity: below sign_epsilon {epsilon:g} or {summary['slack_steps']} slack steps"
+    return f">= sign_epsilon {epsilon:g}: clear of singularities"
+
+
+def _reference_rows(reference: dict | None) -> list[tuple[str, str, str]]:
+    """`swmrctl check` of the reference, and how far a smoothed path is from the given points."""
+    if not reference:
+        return []
+    worst = reference["worst"]
+    if reference["feasible"]:
+        check = ("reference", "feasible", f"at most {worst['ratio']:.0%} of a limit")
+    else:
+        check = ("reference", "INFEASIBLE", f"wheel {worst['wheel']} {worst['quantity']} {worst['value']:.3g} "
+                 f"beyond {worst['limit']:.3g} at t = {worst['t']:.2f} s; feasible in "
+                 f"{reference['fastest_duration_s']:.2f} s, not {reference['duration_s']:.2f}")
+    rows = [check]
+    if reference["near_singular"]:
+        spans = reference["near_singular"]
+        rows.append(("reference near a singularity", f"{len(spans)} span{'s' if len(spans) > 1 else ''}",
+                     f"first: wheel {spans[0]['wheel']} from t = {spans[0]['t_from']:.2f} s"))
+    deviation = reference.get("deviation")
+    if deviation:
+        rows.append(("path off the given points", f"{deviation['position_m']:.4f} m" + (
+            f" / {deviation['heading_rad']:.4f} rad" if "heading_rad" in deviation else ""), "largest, smoothed"))
+    return rows
+
+
 def print_summary(summary: dict, out: Path, console: Console | None = None) -> None:
     console = console or Console()
     tr, fin, bd, sg, tm = (summary[k] for k in ("tracking", "final", "bounds", "singularity", "timing_ms"))
@@ -32,7 +66,7 @@ def print_summary(summary: dict, out: Path, console: Console | None = None) -> N
         ("max |a| [m/s²]", _f(bd["drive_acceleration_max_abs"]),
          _f(max(map(abs, lim["drive_acceleration"])), "{:.3f}")),
         ("bound violations", str(bd["violations"]), "steps clamped"),
-        ("min |ṗ_iS| in Moving [m/s]", _f(sg["min_joint_speed"]), "> 0: no singularity"),
+        ("min |ṗ_iS| in Moving [m/s]", _f(sg["min_joint_speed"]), _singularity_note(summary)),
         ("steering flips", str(sg["steering_flips"]), ""),
         ("slack active / fallback steps", f"{summary['slack_steps']} / {summary['fallback_steps']}",
          f"{summary['solver_failures']} solver failures"),
@@ -41,6 +75,7 @@ def print_summary(summary: dict, out: Path, console: Console | None = None) -> N
          f"{_f(tm['step_max'], '{:.3f}')}", ""),
         ("solve p50 / p99 [ms]", f"{_f(tm['solve_p50'], '{:.3f}')} / {_f(tm['solve_p99'], '{:.3f}')}", ""),
     ]
+    rows[1:1] = _reference_rows(summary.get("reference"))
     for cells in rows:
         t.add_row(*(escape(cell) for cell in cells))  # text, not markup: the units' [brackets] must show
     console.print(t)

@@ -212,10 +212,10 @@ def _sample_fit(cfg: TrajectoryConfig, samples: Samples, follow_theta: bool) -> 
         tolerances = np.array([smoothing.tolerance / math.sqrt(2.0)] * 2 + [smoothing.angle] * (theta is not None))
         weights = np.array([1.0, 1.0] + [_HEADING_LENGTH] * (theta is not None))
         recording = recorded_path(samples.t, pose, tolerances, weights)
-        deviation = {"position_m": float(np.hypot(*recording.deviation[:2]))}
+        deviation = {"position_m": float(np.max(np.hypot(recording.residuals[:, 0], recording.residuals[:, 1])))}
         heading = None
         if theta is not None:
-            deviation["heading_rad"] = float(recording.deviation[2])
+            deviation["heading_rad"] = float(np.max(np.abs(recording.residuals[:, 2])))
             heading = ColumnSpline((lambda s, nu: recording.path(s, nu)[:, 2],), True)
         timing = TabulatedTiming(recording.h, recording.u, recording.u_dot, recording.u_ddot)
         return _SampleFit(lambda s, nu: recording.path(s, nu)[:, :2], heading, timing, deviation, samples.xy)

@@ -200,7 +200,8 @@ def test_samples_relative_to_trajectory_file(tmp_path):
     trajectory = load_trajectory(write_file(folder, "rec.yaml", SAMPLES_TRAJECTORY))
     assert isinstance(trajectory.path, SamplesPath)
     assert trajectory.path.file == str(folder / "recorded.csv")  # resolved once, against the trajectory's folder
-    assert read_samples(trajectory).shape == (4, 4)
+    samples = read_samples(trajectory)
+    assert len(samples) == 4 and samples.xy.shape == (4, 2) and samples.t.shape == samples.theta.shape == (4,)
     assert trajectory.orientation is None and trajectory.timing is None
 
 
@@ -409,7 +410,8 @@ def test_orientation_center_only_for_inward_and_outward():
     [
         ("t,x,y,theta\n0,0,0,0\n1,1,0,0\n1,2,0,0\n3,3,0,0\n", 4, "increase strictly"),
         ("t,x,y,theta\n0,0,0,0\n2,1,0,0\n1,2,0,0\n3,3,0,0\n", 4, "increase strictly"),
-        ("time,x,y,theta\n0,0,0,0\n1,1,0,0\n2,2,0,0\n3,3,0,0\n", 1, "header"),
+        ("t,x,z,theta\n0,0,0,0\n1,1,0,0\n2,2,0,0\n3,3,0,0\n", 1, "header"),
+        ("t,x,y,x\n0,0,0,0\n1,1,0,0\n2,2,0,0\n3,3,0,0\n", 1, "header"),
         ("t,x,y,theta\n0,0,0,0\n1,1,0,0\n2,nan,0,0\n3,3,0,0\n", 4, "finite"),
         ("t,x,y,theta\n0,0,0,0\n1,1,0\n2,2,0,0\n3,3,0,0\n", 3, "4 values"),
         ("t,x,y,theta\n0,0,0,0\n1,one,0,0\n2,2,0,0\n3,3,0,0\n", 3, "numbers"),

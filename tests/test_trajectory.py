@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from swmrctl.config import ConfigError, load_trajectory, read_samples, shipped_trajectories, trajectory_from_dict
-from swmrctl.trajectory import Reference, _path, build_reference
+from swmrctl.trajectory import Reference, _path, _sample_fit, build_reference
 
 DURATION = 12.0
 SAMPLE_START = 1.5  # the CSV's first time: references start at t = 0 regardless
@@ -199,17 +199,23 @@ def test_few_waypoints(count, tmp_path):
     np.testing.assert_allclose(reference.final_pose()[:2], points[-1], atol=1e-9)
 
 
-def test_samples_reproduce_the_file(samples_dir):
+@pytest.mark.parametrize(("tolerance", "angle"), [(0.0, 0.0), (0.005, 0.02)])
+def test_samples_reproduce_the_file(samples_dir, tolerance, angle):
+    """Within the smoothing tolerance, which the reference reports as its deviation (0: interpolated)."""
     table = recorded_samples()
-    _, reference = make("samples", None, None, samples_dir)
+    _, reference = make("samples", None, None, samples_dir, smoothing={"tolerance": tolerance, "angle": angle})
     assert reference.duration == pytest.approx(table[-1, 0] - table[0, 0])
     z = reference.sample(table[:, 0] - SAMPLE_START)[0]
-    np.testing.assert_allclose(z[:, :2], table[:, 1:3], atol=1e-9)
-    np.testing.assert_allclose(np.angle(np.exp(1j * (z[:, 2] - table[:, 3]))), 0.0, atol=1e-9)
+    off = np.linalg.norm(z[:, :2] - table[:, 1:3], axis=1)
+    turned = np.abs(np.angle(np.exp(1j * (z[:, 2] - table[:, 3]))))
+    assert off.max() <= tolerance + 1e-6 and turned.max() <= angle + 1e-6
+    assert reference.deviation["position_m"] == pytest.approx(off.max(), abs=1e-6)
+    assert reference.deviation["heading_rad"] == pytest.approx(turned.max(), abs=1e-6)
+    np.testing.assert_allclose(reference.start_pose()[:2], table[0, 1:3], atol=1e-5)
     # re-timed by a profile: same places, at other times
-    _, smooth = make("samples", None, "smooth", samples_dir)
-    np.testing.assert_allclose(smooth.start_pose(), reference.start_pose(), atol=1e-12)
-    np.testing.assert_allclose(smooth.final_pose(), reference.final_pose(), atol=1e-9)
+    _, smooth = make("samples", None, "smooth", samples_dir, smoothing={"tolerance": tolerance, "angle": angle})
+    np.testing.assert_allclose(smooth.start_pose(), reference.start_pose(), atol=1e-6)
+    np.testing.assert_allclose(smooth.final_pose(), reference.final_pose(), atol=1e-6)
     assert smooth.duration == DURATION
 
 
@@ -289,7 +295,7 @@ def test_path_derivatives_up_to_third_order(path_type, samples_dir):
     config = trajectory_from_dict(
         {"name": "p", "path": PATHS[path_type], "timing": {"duration": 1}}, base_dir=samples_dir
     )
-    samples = read_samples(config) if path_type == "samples" else None
+    samples = _sample_fit(config, read_samples(config), False) if path_type == "samples" else None
     path, h = _path(config, samples), 1e-5
     s = np.linspace(0.02, 0.98, 41) + 1e-3 * np.sin(np.arange(41))
     here, plus, minus = path(s), path(s + h), path(s - h)

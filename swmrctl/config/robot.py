@@ -129,6 +129,9 @@ class ControlConfig(Section):
     # A run that ends farther than this from the reference's final pose has not tracked it (exit status 1).
     goal_distance: In(positive(10.0, "m")) = 0.05  # m
     goal_angle: In(positive(math.pi, "rad")) = 0.05  # rad
+    # A run whose tracking error over Moving exceeds these has not tracked the trajectory (exit status 1); None: off.
+    track_distance: In(positive(10.0, "m")) | None = None  # m
+    track_angle: In(positive(math.pi, "rad")) | None = None  # rad
 
 
 class NmpcConfig(Section):
