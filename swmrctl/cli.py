@@ -1,4 +1,4 @@
-"""Command line: `swmrctl track | solvers | compare | paper | report | bench`.
+"""Command line: `swmrctl track | check | solvers | compare | paper | report | bench`.
 
 Heavy packages (CasADi, Clarabel, matplotlib) are imported inside the commands so that
 `swmrctl --help` stays fast. Exit status (README, "Exit status"): 0 success (for `track`: the trajectory was
@@ -122,7 +122,7 @@ def check_command(
     """Whether the reference asks any wheel for more than its limits (driving velocity, drive acceleration, steering
     rate), where it passes near a singularity, and the shortest feasible duration of its path and profile. Nothing
     moves. Exit status 0: feasible; 1: infeasible; 2: bad input."""
-    from .feasibility import run_check
+    from .reference_check import run_check
 
     with _exit_status():
         text, feasible = run_check(robot, trajectory, json_file, margin)

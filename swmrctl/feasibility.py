@@ -12,8 +12,8 @@ where J_i, A_i, B_i are the model's wheel quantities (SwmrModel.wheel_quantities
 "Feasibility and the fastest timing"). `path_rates` evaluates them; `check` compares a reference's wheel
 quantities against the limits shrunk by the bound margin, finds where it passes near a singularity, and the
 shortest duration of the same path and profile (a timing scaled uniformly in time: velocities scale with 1/c and
-accelerations with 1/c², so it is found exactly, without a search). `fastest_duration` is that, for a robot and
-a trajectory file.
+accelerations with 1/c², so it is found exactly, without a search). reference_check.fastest_duration is that, for
+a robot and a trajectory file; reference_check.run_check is `swmrctl check`.
 """
 
 from __future__ import annotations
@@ -27,9 +27,8 @@ import numpy as np
 if TYPE_CHECKING:
     import casadi as ca
 
-    from .config import RobotConfig, TrajectoryConfig
-    from .interfaces import Bounds
-    from .trajectory import Reference
+    from .config import RobotConfig
+    # (annotations only: a Reference is swmrctl.trajectory's, which imports this module through swmrctl.timing)
 
 QUANTITIES = ("drive_velocity", "drive_acceleration", "steer_velocity")
 _DIFFERENCE_STEP = 1e-5  # in s ∈ [0, 1]: the central difference of A_i(s) (smooth, evaluated exactly)
@@ -102,16 +101,19 @@ def path_rates(robot: RobotConfig, reference: Reference, s: np.ndarray, signs: n
 
 
 def branch_signs(robot: RobotConfig, reference: Reference, start_steering=None) -> np.ndarray:
-    """The sign of every wheel's v_iS as the run fixes it: the wheels set to the reference's start configuration (or
+    """The sign of every wheel's v_iS as the run fixes it: the wheels set to the reference's start configuration
+    (each wheel's angle nearest 0 mod π, as the tracker's start configuration from wheels at 0; or
     `start_steering`), each rolling along its joint's velocity there one way or the other."""
     from .kinematics import WheelKinematics
-    from .tracker.open_loop import reference_twist_body, start_configuration
 
     kinematics = WheelKinematics(robot.positions, robot.caster_offset)
-    pose = reference.start_pose()
-    twist = reference_twist_body(reference, pose)
+    direction, theta = reference.start_direction(), float(reference.start_pose()[2])
+    c, s = np.cos(theta), np.sin(theta)
+    twist = np.array([c * direction[0] + s * direction[1], -s * direction[0] + c * direction[1], direction[2]])
+    if kinematics.icr_on_joint(twist):  # the tracker starts by translating then (tracker/open_loop.py)
+        twist = np.array([twist[0], twist[1], 0.0])
     beta = (np.asarray(start_steering, float) if start_steering is not None
-            else start_configuration(kinematics, reference, pose, np.zeros(robot.n)))
+            else kinematics.steering_for(twist, np.zeros(robot.n)))
     joint = kinematics.joint_velocities(twist)
     along = joint[:, 0] * np.cos(beta) + joint[:, 1] * np.sin(beta)
     return np.where(along < 0, -1.0, 1.0)
@@ -241,52 +243,3 @@ def near_singular(robot: RobotConfig, series: WheelSeries) -> list[dict]:
                 "icr_on_joint": bool(np.any(speed[span, wheel] < WheelKinematics.ON_JOINT * fastest[span])),
             })
     return sorted(found, key=lambda near: near["t_from"])
-
-
-def fastest_duration(robot_config: RobotConfig, trajectory_config: TrajectoryConfig, margin: float | None = None) -> float:
-    """The shortest duration [s] in which the robot's wheels can follow the trajectory file's path with its
-    profile, scaled uniformly in time (a `smooth` profile keeps its ramp's share of the duration), within the limits
-    less `margin` (default the robot's nmpc.bound_margin). For `profile: fastest`, that timing's duration.
-    Raises ConfigError for a file that gives no reference."""
-    from .trajectory import build_reference
-
-    reference = build_reference(trajectory_config, robot_config)
-    return check(robot_config, reference, margin=margin, start_steering=trajectory_config.start_steering).fastest_duration_s
-
-
-def run_check(robot_ref: str, trajectory_ref: str, json_file=None, margin: float | None = None) -> tuple[str, bool]:
-    """`swmrctl check`: (the report's text, feasible); writes `json_file` if given. Raises BadInput for bad input."""
-    import json
-    import math
-    from pathlib import Path
-
-    from .config import ConfigError, load_robot, load_trajectory
-    from .errors import BadInput
-    from .trajectory import build_reference
-
-    if margin is not None and not (math.isfinite(margin) and 0 <= margin < 0.5):
-        raise BadInput(f"--margin must be a number in [0, 0.5), got {margin}")
-    try:
-        robot = load_robot(robot_ref)
-        trajectory = load_trajectory(trajectory_ref)
-        if trajectory.start_steering is not None and len(trajectory.start_steering) != robot.n:
-            raise trajectory.error("start_steering", f"has {len(trajectory.start_steering)} angles but robot "
-                                                     f"'{robot.name}' has {robot.n} wheels")
-        reference = build_reference(trajectory, robot)
-    except ConfigError as exc:
-        raise BadInput(str(exc)) from exc
-    found = check(robot, reference, margin=margin, start_steering=trajectory.start_steering)
-    result = found.as_json()
-    result["deviation"] = reference.deviation
-    if json_file is not None:
-        try:
-            Path(json_file).write_text(json.dumps(result, indent=2) + "\n")
-        except OSError as exc:
-            raise BadInput(f"--json {json_file}: cannot be written: {exc.strerror or exc}") from exc
-    lines = [f"{robot.name} / {trajectory.name}: {reference.duration:.2f} s", found.describe()]
-    peaks = ", ".join(f"{q} {found.peak[q]:.0%}" for q in QUANTITIES)
-    lines.append(f"largest share of each limit (less the bound margin {found.margin:g}): {peaks}")
-    if reference.deviation is not None:
-        lines.append("largest deviation from the given points: " + ", ".join(
-            f"{v:.4f} {'m' if k == 'position_m' else 'rad'}" for k, v in reference.deviation.items()))
-    return "\n".join(lines), found.feasible

@@ -46,13 +46,10 @@ def smooth_column(u: np.ndarray, values: np.ndarray, tolerance: float):
     if tolerance <= 0 or len(u) <= DEGREE + 1:
         return exact
     span = float(u[-1] - u[0])
-    weights = np.ones(len(u))
-    weights[[0, -1]] = 1e6  # the path starts and ends on the first and last point
-
     def fit(log_lam: float):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            return make_smoothing_spline(u, values, w=weights, lam=float(np.exp(log_lam)) * span**3)
+            return make_smoothing_spline(u, values, lam=float(np.exp(log_lam)) * span**3)
 
     def within(spline) -> bool:
         return bool(np.max(np.abs(spline(u) - values)) <= tolerance)
@@ -109,11 +106,32 @@ class Recording:
         return self.h * (len(self.u) - 1)
 
 
+def _resting_ends(values: np.ndarray, tolerances: np.ndarray) -> tuple[int, int]:
+    """The first and last row of the motion: the rows before the last one within the tolerances of the first row
+    (the recording at rest, or at rest but for its noise) are left out, and so are those after the first one
+    within them of the last row. A smoothing spline through a rest and then a start would swing back before it
+    leaves (it rounds the corner in time), and its direction there would be the rest's noise."""
+    def within(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return np.all(np.abs(a - b) <= tolerances, axis=-1)
+
+    head = within(values, values[0])
+    tail = within(values, values[-1])
+    first = int(np.argmin(head)) - 1 if not head.all() else 0
+    last = len(values) - int(np.argmin(tail[::-1])) if not tail.all() else len(values) - 1
+    if last - first < 5:  # too little motion left to smooth: keep every row
+        return 0, len(values) - 1
+    return max(first, 0), min(last, len(values) - 1)
+
+
 def recorded_path(t: np.ndarray, values: np.ndarray, tolerances: np.ndarray, weights: np.ndarray) -> Recording:
     """Smooth each column of values (m, k) over the times t within its tolerance, drop the resting head and tail
-    (slower than REST_FRACTION of the top speed, the speed measured with `weights` on the columns), and
+    (the rows within the tolerances of the first and of the last, then what the smoothed curve covers slower than
+    REST_FRACTION of its top speed, the speed measured with `weights` on the columns), and
     re-parametrise what is left by its arc length: a path whose derivative never vanishes where the recording
     moves, and the recording's own timing along it."""
+    rows_t, rows = t, values
+    first, last = _resting_ends(values, tolerances)
+    t, values = t[first:last + 1], values[first:last + 1]
     smooth = ColumnSpline(tuple(smooth_column(t, values[:, k], tolerances[k]) for k in range(values.shape[1])))
     step = min(_DENSE_STEP, (t[-1] - t[0]) / _DENSE_POINTS)
     grid = np.linspace(t[0], t[-1], int(round((t[-1] - t[0]) / step)) + 1)
@@ -130,5 +148,5 @@ def recorded_path(t: np.ndarray, values: np.ndarray, tolerances: np.ndarray, wei
     points = smooth(grid[keep])
     path = interpolant(u[keep], points)
     accel = np.einsum("ij,ij->i", rate, acceleration) / np.maximum(speed, 1e-300)
-    inside = np.clip(t, grid[0], grid[-1])
-    return Recording(path, float(grid[1] - grid[0]), u, speed / total, accel / total, smooth(inside) - values)
+    inside = np.clip(rows_t, grid[0], grid[-1])  # every row, the resting ones against the rest pose
+    return Recording(path, float(grid[1] - grid[0]), u, speed / total, accel / total, smooth(inside) - rows)

@@ -16,8 +16,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .reference_table import _HERMITE
-
 _GRID_POINTS = 1001  # TOPP-RA's grid in s
 _KERNEL_S = 0.15  # s: half-width of the smoothing kernel (at most a tenth of the optimal duration)
 _TIME_STEP = 1e-3  # s: the smoothed profile's table (quintic Hermite between nodes)
@@ -27,13 +25,21 @@ _HEADROOM = 1.005  # the scaled profile stays this far inside the limits (the ch
 @dataclass(frozen=True)
 class TabulatedTiming:
     """A timing law s(t) from a table of s, ṡ, s̈ at uniform times (step h), quintic Hermite in between (C² across
-    nodes), stretched in time by `stretch` (s(t) = table(t / stretch)). At rest at 0 before t = 0 and at 1 after."""
+    nodes: scipy's BPoly.from_derivatives), stretched in time by `stretch` (s(t) = table(t / stretch)). At rest
+    at 0 before t = 0 and at 1 after."""
 
     h: float
     s: np.ndarray
     s_dot: np.ndarray
     s_ddot: np.ndarray
     stretch: float = 1.0
+
+    def __post_init__(self):
+        from scipy.interpolate import BPoly
+
+        nodes = self.h * np.arange(len(self.s))
+        poly = BPoly.from_derivatives(nodes, np.column_stack([self.s, self.s_dot, self.s_ddot]))
+        object.__setattr__(self, "_polys", (poly, poly.derivative(1), poly.derivative(2)))
 
     @property
     def duration(self) -> float:
@@ -43,18 +49,11 @@ class TabulatedTiming:
         return TabulatedTiming(self.h, self.s, self.s_dot, self.s_ddot, self.stretch * stretch)
 
     def __call__(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        c, h = self.stretch, self.h
-        local = np.clip(np.asarray(t, float) / c, 0.0, h * (len(self.s) - 1)) / h
-        k = np.minimum(local.astype(np.int64), len(self.s) - 2)
-        x = (local - k)[:, None]
-        control = np.stack([self.s[k], h * self.s_dot[k], h * h * self.s_ddot[k], h * h * self.s_ddot[k + 1],
-                            h * self.s_dot[k + 1], self.s[k + 1]], axis=1)  # (m, 6)
-        coefficients = control @ _HERMITE  # (m, 6 powers)
-        p = np.arange(6)
-        s = np.sum(coefficients * x**p, axis=1)
-        s_dot = np.sum(coefficients[:, 1:] * p[1:] * x ** (p[1:] - 1), axis=1) / h
-        s_ddot = np.sum(coefficients[:, 2:] * (p[2:] * (p[2:] - 1)) * x ** (p[2:] - 2), axis=1) / h**2
-        inside = (np.asarray(t) > 0) & (np.asarray(t) < self.duration)
+        c = self.stretch
+        times = np.asarray(t, float)
+        local = np.clip(times / c, 0.0, self.h * (len(self.s) - 1))
+        s, s_dot, s_ddot = (poly(local) for poly in self._polys)
+        inside = (times > 0) & (times < self.duration)
         return s, np.where(inside, s_dot / c, 0.0), np.where(inside, s_ddot / c**2, 0.0)
 
 

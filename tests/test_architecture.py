@@ -20,7 +20,7 @@ LAYERS = [
     ("interfaces", ["swmrctl", "swmrctl.interfaces", "swmrctl.kinematics", "swmrctl.config", "swmrctl.config.*",
                     "swmrctl.log_schema", "trajectories", "hw.robots"]),
     ("estimation and model", ["swmrctl.estimation", "swmrctl.model", "swmrctl.trajectory", "swmrctl.reference_table",
-                              "swmrctl.compiled"]),
+                              "swmrctl.compiled", "swmrctl.path_fit", "swmrctl.timing", "swmrctl.feasibility"]),
     ("optimal control problem", ["swmrctl.ocp", "swmrctl.ocp_constraints", "swmrctl.ocp_qp",
                                  "swmrctl.state_trajectory"]),
     ("solvers and NMPC", ["solvers", "solvers.*", "swmrctl.nmpc", "swmrctl.controller", "swmrctl.baselines",

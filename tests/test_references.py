@@ -13,7 +13,8 @@ import yaml
 from conftest import invoke, write_file, write_yaml
 from path_files import FILES, rest_to_rest
 from swmrctl.config import load_robot, load_trajectory, trajectory_from_dict
-from swmrctl.feasibility import branch_signs, check, fastest_duration, reduced_state_function, wheel_series
+from swmrctl.feasibility import branch_signs, check, reduced_state_function, wheel_series
+from swmrctl.reference_check import fastest_duration
 from swmrctl.kinematics import WheelKinematics
 from swmrctl.trajectory import build_reference
 
@@ -287,7 +288,7 @@ def test_samples_without_theta_or_times(tmp_path):
     assert caught.value.key == "timing"
     fastest = build_reference(trajectory_from_dict({**geometric, "timing": {"profile": "fastest"}}, base_dir=tmp_path),
                               load_robot("duo2"))
-    np.testing.assert_allclose(fastest.final_pose()[:2], [2.0, 0.4], atol=1e-6)
+    assert np.linalg.norm(fastest.final_pose()[:2] - [2.0, 0.4]) <= 0.005 + 1e-9  # within the smoothing tolerance
 
 
 def test_a_samples_csv_with_a_byte_order_mark_is_read(tmp_path):

@@ -211,7 +211,7 @@ def test_samples_reproduce_the_file(samples_dir, tolerance, angle):
     assert off.max() <= tolerance + 1e-6 and turned.max() <= angle + 1e-6
     assert reference.deviation["position_m"] == pytest.approx(off.max(), abs=1e-6)
     assert reference.deviation["heading_rad"] == pytest.approx(turned.max(), abs=1e-6)
-    np.testing.assert_allclose(reference.start_pose()[:2], table[0, 1:3], atol=1e-5)
+    assert np.linalg.norm(reference.start_pose()[:2] - table[0, 1:3]) <= tolerance + 1e-6
     # re-timed by a profile: same places, at other times
     _, smooth = make("samples", None, "smooth", samples_dir, smoothing={"tolerance": tolerance, "angle": angle})
     np.testing.assert_allclose(smooth.start_pose(), reference.start_pose(), atol=1e-6)
