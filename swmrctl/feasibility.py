@@ -68,7 +68,9 @@ def _rate_function(positions: tuple, caster_offset: float) -> ca.Function:
     m, H = model.decoupling(chi)
     u = ca.solve(H, z2 - m)
     _, rate, speed, drive = model.wheel_quantities(chi, u, s)
-    return ca.Function("path_rates", [z, z1, z2, s], [ca.fabs(speed), drive, rate, u])
+    from .compiled import compile_function
+
+    return compile_function(ca.Function("path_rates", [z, z1, z2, s], [ca.fabs(speed), drive, rate, u]))
 
 
 @dataclass(frozen=True)
@@ -83,10 +85,24 @@ class PathRates:
     dA: np.ndarray
 
 
+_CHUNK = 2048  # points per call of the mapped function
+
+
+@lru_cache(maxsize=16)
+def _mapped(function):
+    return function.map(_CHUNK)
+
+
 def _evaluate(function, reference: Reference, s: np.ndarray, signs: np.ndarray):
+    """The function's outputs at every s, (len(s), ·) each, in chunks of _CHUNK (the last one padded)."""
     z, z1, z2 = reference.geometry(s)
-    out = function.map(len(s))(z.T, z1.T, z2.T, np.repeat(signs[:, None], len(s), axis=1))
-    return [np.array(o).T for o in out]
+    m = len(s)
+    padded = -(-m // _CHUNK) * _CHUNK
+    inputs = [np.pad(a.T, ((0, 0), (0, padded - m)), mode="edge") for a in (z, z1, z2)]
+    branches = np.repeat(signs[:, None], _CHUNK, axis=1)
+    mapped = _mapped(function)
+    parts = [mapped(*(a[:, k:k + _CHUNK] for a in inputs), branches) for k in range(0, padded, _CHUNK)]
+    return [np.concatenate([np.array(part[i]) for part in parts], axis=1).T[:m] for i in range(len(parts[0]))]
 
 
 def path_rates(robot: RobotConfig, reference: Reference, s: np.ndarray, signs: np.ndarray) -> PathRates:

@@ -94,7 +94,11 @@ def _toppra_profile(rates, bounds) -> tuple[np.ndarray, np.ndarray]:
     data = problem.problem_data
     if data.sd_vec is None or not np.all(np.isfinite(data.sd_vec)):
         raise RuntimeError(f"TOPP-RA found no parametrisation ({data.return_code})")
-    return s, np.maximum(data.sd_vec, 0.0)
+    s_dot = np.maximum(data.sd_vec, 0.0)
+    stops = np.flatnonzero(s_dot[1:-1] <= 1e-9)
+    if stops.size:  # a wheel's limit holds the path at rest there (its joint on the ICR: steering rate unbounded)
+        raise RuntimeError(f"the wheels' limits stop the path at s = {s[stops[0] + 1]:.3f}")
+    return s, s_dot
 
 
 def _kernel(width: float, step: float) -> np.ndarray:
