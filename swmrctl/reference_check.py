@@ -22,6 +22,18 @@ def fastest_duration(robot_config: RobotConfig, trajectory_config: TrajectoryCon
     return check(robot_config, reference, margin=margin, start_steering=trajectory_config.start_steering).fastest_duration_s
 
 
+def retimed(trajectory_config: TrajectoryConfig, duration: float) -> TrajectoryConfig:
+    """The trajectory file with its timing scaled uniformly to `duration` (a smooth profile's ramp keeps its share
+    of the duration): what fastest_duration measures, e.g. retimed(t, 1.1 * fastest_duration(r, t)) is feasible
+    with 10 % to spare. Not for `profile: fastest` or samples keeping their own times (no `timing`)."""
+    timing = trajectory_config.timing
+    if timing is None or timing.profile == "fastest":
+        raise ValueError("only a timing with a duration can be scaled")
+    scale = duration / timing.duration
+    update = {"duration": duration} | ({"ramp": timing.ramp * scale} if timing.ramp is not None else {})
+    return trajectory_config.model_copy(update={"timing": timing.model_copy(update=update)})
+
+
 def run_check(robot_ref: str, trajectory_ref: str, json_file=None, margin: float | None = None) -> tuple[str, bool]:
     """`swmrctl check`: (the report's text, feasible); writes `json_file` if given. Raises BadInput for bad input."""
     if margin is not None and not (math.isfinite(margin) and 0 <= margin < 0.5):

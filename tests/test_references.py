@@ -323,3 +323,13 @@ def test_track_distance_fails_a_run_that_drifted_and_the_table_says_infeasible(t
                                                or summary["slack_steps"] > 0)
     text = " ".join(result.output.split())
     assert "INFEASIBLE" in text and "no singularity" not in text
+    assert "warning:" in text and "feasible in" in text  # the check before the run
+
+
+def test_retimed_to_the_fastest_duration_is_on_the_boundary():
+    from swmrctl.reference_check import retimed
+
+    robot, config = load_robot("tri3"), load_trajectory("lemniscate")
+    fastest = fastest_duration(robot, config)
+    assert check(robot, build_reference(retimed(config, 1.01 * fastest))).feasible
+    assert not check(robot, build_reference(retimed(config, 0.97 * fastest))).feasible
