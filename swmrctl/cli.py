@@ -1,4 +1,4 @@
-"""Command line: `swmrctl track | solvers | compare | paper | report | bench`.
+"""Command line: `swmrctl track | check | solvers | compare | paper | report | bench`.
 
 Heavy packages (CasADi, Clarabel, matplotlib) are imported inside the commands so that
 `swmrctl --help` stays fast. Exit status (README, "Exit status"): 0 success (for `track`: the trajectory was
@@ -112,6 +112,8 @@ def track(
                                    "(a ROS-style twist follower) or dfl (Algorithm 1 without the NMPC)."),
     without: Optional[list[str]] = typer.Option(None, help="Ablation: remove an FSM state, starting or stopping "
                                                 "(repeat the option for both); nmpc and dfl only."),
+    strict: bool = typer.Option(False, "--strict", help="Refuse (exit 2) a reference that `swmrctl check` finds "
+                                "beyond the wheel limits, instead of warning."),
     target_values: dict = None,
 ) -> None:
     """Track a trajectory with FSM + NMPC and write the run folder (summary.json, log.csv). Exit status 0: the
@@ -121,9 +123,30 @@ def track(
     with _exit_status():
         track_command(
             TrackOptions(robot=robot, trajectory=trajectory, solver=solver, target=target, out=out, force=force,
-                         report=report, quiet=quiet, controller=controller, without=tuple(without or ())),
+                         report=report, quiet=quiet, controller=controller, without=tuple(without or ()),
+                         strict=strict),
             target_values,
         )
+
+
+@app.command("check")
+def check_command(
+    robot: str = typer.Option("mpo700", help="Robot file or shipped name."),
+    trajectory: str = typer.Option("quick-slalom", help="Trajectory file or shipped name."),
+    json_file: Optional[Path] = typer.Option(None, "--json", help="Also write the result to this JSON file."),
+    margin: Optional[float] = typer.Option(None, help="Fraction of each limit kept free (default: the robot's "
+                                           "nmpc.bound_margin)."),
+) -> None:
+    """Whether the reference asks any wheel for more than its limits (driving velocity, drive acceleration, steering
+    rate), where it passes near a singularity, and the shortest feasible duration of its path and profile. Nothing
+    moves. Exit status 0: feasible; 1: infeasible; 2: bad input."""
+    from .reference_check import run_check
+
+    with _exit_status():
+        text, feasible = run_check(robot, trajectory, json_file, margin)
+        typer.echo(text)
+    if not feasible:
+        raise typer.Exit(1)
 
 
 @app.command("solvers")
