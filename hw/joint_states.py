@@ -53,13 +53,18 @@ class JointStateIntake:
         self._index: tuple[tuple[str, ...], np.ndarray] | None = None  # joint name order -> our joints' indices
         self.received_at: float | None = None  # monotonic time of the last joint state (after a first accepted)
         self.stamp = Time()  # its stamp, for the odometry out
+        # The newest joint state taken (its stamp accepted or not): stamp [s], steering [rad], drive velocities [m/s].
+        self.latest: tuple[float, np.ndarray, np.ndarray] | None = None
         self._joint_values: tuple | None = None  # the last joint state's positions and velocities
         self._changed_at = 0.0  # monotonic time they last changed
         self._reported_motion = False  # whether the last joint state has a wheel moving
         # Since the joint values last changed: how far the commands would have moved a joint, in s at the speeds
-        # MOVING_DRIVE, MOVING_STEER, and the monotonic time of the first command that moves one at all.
+        # MOVING_DRIVE, MOVING_STEER, and the monotonic time of the first command that moves one at all. A command
+        # counts for the time that really passed until the next one (at most a period plus control_overrun).
         self._commanded_travel = 0.0
         self._commanded_since: float | None = None
+        self._command: tuple[float, float] = (0.0, 0.0)  # the last command's speed (as travel) and monotonic time
+        self._command_lasts = period + hw.control_overrun
 
     def _joint_indices(self, names: list[str]) -> np.ndarray:
         key = tuple(names)
@@ -72,8 +77,9 @@ class JointStateIntake:
             self._index = (key, self.joints.indices(names))
         return self._index[1]
 
-    def take(self, msg: JointState) -> None:
-        """Take one joint state: checked, and integrated into the odometry if its stamp is accepted."""
+    def _values(self, msg: JointState) -> tuple[np.ndarray, np.ndarray]:
+        """Our joints' positions and velocities in a joint state, in the order of the joint map; JointStatesLost
+        if one the odometry uses is missing or not finite."""
         k = self._joint_indices(msg.name)
         if max(k) >= min(len(msg.position), len(msg.velocity)):
             raise JointStatesLost(f"a joint state on {self.topic} lacks positions or velocities")
@@ -84,14 +90,20 @@ class JointStateIntake:
         if unknown:
             raise JointStatesLost(f"a joint state on {self.topic} has no finite position or "
                                   f"velocity for {', '.join(unknown)}")
+        return position, velocity
+
+    def take(self, msg: JointState) -> None:
+        """Take one joint state: checked, and integrated into the odometry if its stamp is accepted."""
+        position, velocity = self._values(msg)
         received, clock = time.monotonic(), time.time()
+        wheels = self.joints.to_wheels(position, velocity)
+        stamp = msg.header.stamp.seconds()
+        self.latest = (stamp, wheels.beta, wheels.drive_velocity)
         if self.received_at is not None:
             self.received_at = received  # the joint states arrive (whether their stamps are accepted or not)
         # Integrate with the driver's stamps (they date the encoder readings), if the clock bears them out.
-        stamp = msg.header.stamp.seconds()
         if not self.stamps.accept(stamp, clock):
             return
-        wheels = self.joints.to_wheels(position, velocity)
         # The drive joints' positions are not used but sent back (the driver ignores them): never a NaN.
         self.rolling_angle = np.nan_to_num(wheels.rolling_angle)
         self.odometry.update(stamp, wheels.beta, wheels.steer_rate, wheels.drive_velocity)
@@ -102,17 +114,24 @@ class JointStateIntake:
         if values != self._joint_values:
             self._joint_values, self._changed_at = values, received
             self._commanded_travel, self._commanded_since = 0.0, None
+            self._command = (self._command[0], received)  # counted from the change on
         self._reported_motion = bool(np.any(np.abs(wheels.drive_velocity) >= MOVING_DRIVE)
                                      or np.any(np.abs(wheels.steer_rate) >= MOVING_STEER))
 
     def commanded(self, cmd: WheelCommand) -> None:
         """A command for one period (sent, or in a dry run not): how far it would move the joints."""
+        now = time.monotonic()
+        self._commanded_travel = self._travel(now)
         speed = max(float(np.max(np.abs(cmd.drive_velocity))) / MOVING_DRIVE,
                     float(np.max(np.abs(cmd.steer_rate))) / MOVING_STEER)
-        if speed > 0.0:
-            self._commanded_travel += speed * self.period
-            if self._commanded_since is None:
-                self._commanded_since = time.monotonic()
+        self._command = (speed, now)
+        if speed > 0.0 and self._commanded_since is None:
+            self._commanded_since = now
+
+    def _travel(self, now: float) -> float:
+        """How far the commands would have moved a joint by `now` (as _commanded_travel), the last one included."""
+        speed, at = self._command
+        return self._commanded_travel + speed * min(max(now - at, 0.0), self._command_lasts)
 
     def check(self) -> None:
         """Raise JointStatesLost if the joint states stopped, went stale or froze (after a first one)."""
@@ -131,7 +150,7 @@ class JointStateIntake:
         # Frozen: unchanged for the timeout while they report a wheel moving, or while the commands would have
         # moved one as far as the threshold speeds do in the timeout.
         frozen = now - self._changed_at
-        told = self._commanded_since is not None and self._commanded_travel >= self.frozen_timeout
+        told = self._commanded_since is not None and self._travel(now) >= self.frozen_timeout
         if frozen > self.frozen_timeout and (self._reported_motion or told):
             frozen = frozen if self._reported_motion else min(frozen, now - self._commanded_since)
             if frozen > self.frozen_timeout:

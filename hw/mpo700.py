@@ -52,7 +52,7 @@ class Mpo700(RosTarget):
 
     def _open(self) -> None:
         self.emergency_state: EmergencyStopState | None = None
-        self._emergency = self._reader("emergency_stop_state", EmergencyStopState)
+        self._emergency = self._robot_input("emergency_stop_state", EmergencyStopState)
         self.emergency_topic = self.topics["emergency_stop_state"]
         self._commands = self._writer("joint_trajectory", JointTrajectory)
 

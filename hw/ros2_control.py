@@ -39,7 +39,7 @@ class Ros2Control(RosTarget):
         self._drive = self._writer("drive_commands", Float64MultiArray)
         self._steering = self._writer("steering_commands", Float64MultiArray)
         self.emergency_stop: bool | None = None  # the last e-stop state heard (None: none yet)
-        self._emergency = self._reader("emergency_stop", Bool) if "emergency_stop" in self.topics else None
+        self._emergency = self._robot_input("emergency_stop", Bool) if "emergency_stop" in self.topics else None
         self.emergency_topic = self.topics.get("emergency_stop")
 
     def _take_extra(self) -> None:

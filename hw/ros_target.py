@@ -46,12 +46,16 @@ from .joint_map import JointMap
 from .joint_states import JointStateIntake, JointStatesLost, UnknownJoints
 from .loop_watch import LoopWatch
 from .odometry_out import OdometryOut
-from .ros_dds import QOS, refuse_non_finite
+from .ros_dds import QOS, OneWriter, SecondWriter, refuse_non_finite
 from .ros_options import RosOptions
 from .ros_types import JointState, dds_topic
-from .stop_requests import EmergencyStop, EmergencyStopSilence, StopSignals
+from .stop_requests import EmergencyStop, EmergencyStopSilence, RestRamp, StopSignals
 
 POLL = 0.01  # s, between looks at the topics while connecting
+# s after the participant is created: the start waits at least this long, so that the robot's inputs' writers that
+# already publish are discovered, and a second one refuses the start rather than failing the first step (the
+# writer of an rclpy node, Fast DDS, was matched 1.13-1.14 s after the participant, on loopback)
+DISCOVERY = 1.5
 # A shipped robot file of each hardware.interface, for messages.
 EXAMPLES = {"neobotix": "hw/robots/mpo700.yaml", "ros2_control": "hw/robots/swerve3.yaml"}
 
@@ -77,6 +81,7 @@ class RosTarget(Target):
                 f"robot file {robot.source} has hardware.interface {hw.interface}: target {self.name} drives a "
                 f"robot of interface {self.interface} (see {EXAMPLES[self.interface]})", bad_input=True)
         self.hardware = hw
+        self.bounds = robot.bounds
         self.n = robot.n
         self.period = 1.0 / robot.control.rate_hz
         self.dry_run = dry_run
@@ -92,9 +97,12 @@ class RosTarget(Target):
         self.emergency_silence = EmergencyStopSilence(hw.emergency_stop_timeout)
         self.signals = StopSignals()
         self._writers: list[DataWriter] = []
+        self._inputs: list[OneWriter] = []  # the robot's inputs: one writer each
 
         self._participant = DomainParticipant(domain_id)
-        self._joint_states = self._reader("joint_states", JointState)
+        self._created = time.monotonic()
+        self._joint_states = self._robot_input("joint_states", JointState)
+        self._joint_state_writer = self._inputs[-1]
         self._open()
         self.odometry_out = None
         if not dry_run and hw.odometry.publish:
@@ -115,6 +123,12 @@ class RosTarget(Target):
     def _reader(self, key: str, data_type) -> DataReader:
         p = self._participant
         return DataReader(p, Topic(p, self.topics[key], data_type, qos=QOS), qos=QOS)
+
+    def _robot_input(self, key: str, data_type) -> DataReader:
+        """A reader of what the robot publishes on the topic of `key`: one writer only (ros_dds.OneWriter)."""
+        reader = self._reader(key, data_type)
+        self._inputs.append(OneWriter(reader, self.topics[key]))
+        return reader
 
     def _writer(self, key: str, data_type) -> DataWriter | None:
         """A writer on the topic of `key`, or None in a dry run (which may not publish)."""
@@ -168,7 +182,8 @@ class RosTarget(Target):
         while True:
             try:
                 self._receive()
-            except (JointStatesLost, OdometryUntrusted) as exc:
+                self._check_writers()
+            except (JointStatesLost, OdometryUntrusted, SecondWriter) as exc:
                 # Unknown joints: the robot file does not describe this robot (the user's input).
                 raise TargetUnavailable(f"{exc}. Nothing was commanded.",
                                         bad_input=isinstance(exc, UnknownJoints)) from None
@@ -179,6 +194,9 @@ class RosTarget(Target):
             for writer in self._writers:
                 if not writer.get_matched_subscriptions():
                     missing.append(f"nobody subscribes to {writer.topic.name}")
+            if not missing and time.monotonic() < self._created + DISCOVERY:
+                time.sleep(POLL)
+                continue
             if not missing:
                 reason = None if self.dry_run else self._stop_reason()
                 if reason is not None:
@@ -193,10 +211,21 @@ class RosTarget(Target):
             time.sleep(POLL)
 
     def _receive(self) -> None:
+        foreign = None
         for msg in self._joint_states.take(N=100):
             if isinstance(msg, JointState):
-                self.intake.take(msg)
+                if self._joint_state_writer.from_robot(msg):
+                    self.intake.take(msg)
+                else:
+                    foreign = foreign or msg  # never used; the robot's own samples of the batch still are
+        if foreign is not None:
+            raise self._joint_state_writer.foreign(foreign)
         self._take_extra()
+
+    def _check_writers(self) -> None:
+        """Raise SecondWriter while a robot input has more than one writer."""
+        for watch in self._inputs:
+            watch.check()
 
     # ------------------------------------------------------------------ Target
     def measure(self) -> Measurement:
@@ -204,6 +233,7 @@ class RosTarget(Target):
             # The first step: the odometry was not used until now, so the time since connecting is no gap.
             self.intake.stamps.resume()
         self._receive()
+        self._check_writers()
         try:
             self.intake.check()
         except JointStatesLost:
@@ -231,14 +261,56 @@ class RosTarget(Target):
         self.loop.commanded(sent=not self.dry_run)
 
     def bring_to_rest(self, beta: np.ndarray) -> None:
+        """Every drive from the velocity it measurably has (the newest joint state of the robot's writer) down to
+        zero at the drive deceleration bound, on the time that really passed, the steering held where it is
+        (RestRamp): one command a control period, for at most drive_velocity / drive_acceleration."""
         if self.dry_run or self.odometry.beta is None:
             return
+        self.signals.stopping()  # a signal from now on is ignored: the rest commands go out
         beta = np.asarray(beta, float)
         if beta.shape != self.odometry.beta.shape or not np.all(np.isfinite(beta)):
             beta = self.odometry.beta  # the last measured steering: finite, checked as it came in
-        # Delivered before the run ends: deleting a writer (close) lingers until readers acknowledge, for
-        # up to Cyclone's WriterLingerDuration (1 s).
-        self._publish(WheelCommand.rest(beta))
+        rested = False
+        try:
+            _, beta, drive = self._measured_for_rest(beta)
+            start = time.monotonic()
+            ramp = RestRamp(beta, drive, min(-self.bounds.drive_acceleration[0], self.bounds.drive_acceleration[1]),
+                            min(-self.bounds.drive_velocity[0], self.bounds.drive_velocity[1]), start)
+            due = start
+            while True:
+                cmd = ramp.command(time.monotonic(), self.period)
+                self._publish(cmd)
+                if not np.any(cmd.drive_velocity):
+                    rested = True
+                    return
+                due = max(due + self.period, time.monotonic() - self.period)  # on the period's grid, as the loop
+                time.sleep(max(0.0, due - time.monotonic()))
+        finally:
+            # Whatever cut the ramp short: zero drive velocity at once rather than a moving command held. Delivered
+            # before the run ends: deleting a writer (close) lingers until readers acknowledge, for up to Cyclone's
+            # WriterLingerDuration (1 s).
+            if not rested:
+                self._publish(WheelCommand.rest(beta))
+
+    def _measured_for_rest(self, beta: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        """The newest joint state of the robot's writer (stamp, steering, drive velocities): taken in from the
+        reader's queue; if it is stamped longer ago than joint_state_timeout + clock_tolerance (our own loop
+        stalled, and the queue holds what came before), the first fresher one within joint_state_timeout. Without
+        any, the newest there is (a stream that stopped). Steering `beta` if none was ever taken."""
+        intake, hw = self.intake, self.hardware
+        deadline = time.monotonic() + hw.joint_state_timeout
+        while True:
+            for msg in self._joint_states.take(N=100):
+                if isinstance(msg, JointState) and self._joint_state_writer.from_robot(msg):
+                    try:
+                        intake.take(msg)
+                    except (JointStatesLost, OdometryUntrusted):
+                        pass  # what the wheels do is still in it (intake.latest) if its values are finite
+            latest = intake.latest
+            fresh = latest is not None and time.time() - latest[0] <= hw.joint_state_timeout + hw.clock_tolerance
+            if fresh or time.monotonic() > deadline:
+                return latest if latest is not None else (float("nan"), beta, np.zeros(self.n))
+            time.sleep(POLL / 5)
 
     def counters(self) -> dict:
         return {"odometry": self.intake.stamps.counters()}

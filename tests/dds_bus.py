@@ -14,6 +14,7 @@ import json
 import math
 import os
 import random
+import signal
 import subprocess
 import sys
 import threading
@@ -21,6 +22,7 @@ import time
 from pathlib import Path
 from typing import Callable
 
+import numpy as np
 import pytest
 from dds_loopback import LOOPBACK, REPO, ROS_PYTHON, ros_node_env
 
@@ -34,13 +36,14 @@ from cyclonedds.topic import Topic  # noqa: E402
 
 from hw.ros_options import RosOptions  # noqa: E402
 from hw.ros_dds import QOS  # noqa: E402
-from hw.ros_types import dds_topic  # noqa: E402
+from hw.ros_types import Float64MultiArray, JointState, JointTrajectory, Time, dds_topic  # noqa: E402
 
 from conftest import with_approaches  # noqa: E402
 
 DOMAINS = iter(random.Random().sample(range(1, 233), 232))
 RUNS = itertools.count()
 WIRE_NODE = REPO / "tests" / "ros_wire_node.py"
+INTEROP_NODE = REPO / "tests" / "ros2_interop_node.py"
 # A spy keeps every sample (QOS but keep-all): on a loaded machine its thread may fall behind, but must not lose any.
 SPY_QOS = Qos(Policy.Reliability.Reliable(0), Policy.Durability.Volatile, Policy.History.KeepAll)
 NO_ROS = f"no ROS 2 Jazzy wheels at {ROS_PYTHON} (hw/install-test-deps.sh creates that venv; SWMRCTL_ROS_PYTHON " \
@@ -269,3 +272,197 @@ def assert_odometry_is_the_run(heard: dict, run: Path, namespace: str, frames=("
     assert [twist_cov[7 * k] for k in range(6)] == [1e-4, 1e-4, 1e6, 1e6, 1e6, 1e-4]
     assert sum(pose_cov) == sum(pose_cov[7 * k] for k in range(6))  # diagonal
     assert odometry["twist"]["twist"]["linear"]["z"] == 0.0
+
+
+# ------------------------------------------------------------------------------ how a run stops, measured
+
+
+def drive_command_spy(bus: Bus) -> Spy:
+    """A spy on the topic that carries the bus target's drive commands."""
+    if bus.target == "mpo700":
+        return bus.spy("joint_trajectory", JointTrajectory)
+    return bus.spy("drive_commands", Float64MultiArray)
+
+
+def commanded_speeds(bus: Bus, spy: Spy) -> list[tuple[float, np.ndarray]]:
+    """(arrival time, every wheel's commanded drive speed |v_iW| [m/s]) of each drive command the spy heard."""
+    radius = bus.robot.wheel_radius
+    if bus.target == "mpo700":  # the drive joints' velocities, in the robot file's joint order
+        return [(t, np.abs(np.asarray(m.points[0].velocities[0::2])) * radius) for t, m in spy.messages]
+    return [(t, np.abs(np.asarray(m.data)) * radius) for t, m in spy.messages]
+
+
+def robot_writer(states: Spy) -> int:
+    """The publication handle of the first writer the joint-state spy heard (the fake robot, started first)."""
+    return states.messages[0][1].sample_info.publication_handle
+
+
+def measured_speeds(bus: Bus, states: Spy) -> list[tuple[float, np.ndarray]]:
+    """(arrival time, every wheel's drive speed [m/s]) of each joint state the fake robot published."""
+    joints = [w.drive.joint for w in bus.robot.hardware.wheels]
+    robot = robot_writer(states)
+    return [(t, np.abs([m.velocity[m.name.index(j)] for j in joints]) * bus.robot.wheel_radius)
+            for t, m in list(states.messages) if m.sample_info.publication_handle == robot]
+
+
+def assert_ramped_to_rest(bus: Bus, commands: Spy, failed_at: float, begins_within: float,
+                          states: Spy | None = None) -> dict:
+    """After a failure at `failed_at` (monotonic): the drive commands never beyond the drive limit; from
+    `begins_within` s after it on, every wheel's commanded speed never rises and falls no faster than the drive
+    deceleration bound allows (a = robot bounds.drive_acceleration, on the times the commands arrived, with two
+    periods' slack for the spy's thread); the rest command (every drive 0) comes within `begins_within` + v/a
+    (v: the fastest commanded speed at the failure) + 0.15 s, and within the issue's v_max/a + 1 s; and the fake
+    robot's own joint states (`states`) show every drive at rest (< 0.01 m/s) by then + 0.3 s. Returns the
+    measured times [s after the failure]."""
+    wait_until(lambda: commands.messages and not np.any(commanded_speeds(bus, commands)[-1][1]), 10)
+    cmds = commanded_speeds(bus, commands)
+    v_max = bus.robot.bounds.drive_velocity[1]
+    a = bus.robot.bounds.drive_acceleration[1]
+    period = 1.0 / bus.robot.control.rate_hz
+    assert max(float(np.max(v)) for _, v in cmds) <= v_max + 1e-9
+    before = [v for t, v in cmds if t <= failed_at]
+    v_failed = float(np.max(before[-1])) if before else 0.0
+    ramp = [(t, v) for t, v in cmds if t >= failed_at + begins_within]
+    for (t0, v0), (t1, v1) in zip(ramp, ramp[1:]):
+        assert np.all(v1 <= v0 + 1e-12), (t1 - failed_at, v0, v1)
+        assert np.all(v0 - v1 <= a * (t1 - t0 + 2 * period) + 1e-9), (t1 - failed_at, v0, v1)
+    rest = next(t for t, v in cmds if t >= failed_at and not np.any(v)) - failed_at
+    assert rest <= begins_within + v_failed / a + 0.15, (rest, v_failed)
+    assert rest <= v_max / a + 1.0
+    measured = {"commanded_rest_s": rest, "speed_at_failure": v_failed}
+    if states is not None:
+        wait_until(lambda: states.messages[-1][0] > failed_at + rest + 0.3, 5)
+        speeds = measured_speeds(bus, states)
+        moving = [t for t, v in speeds if np.any(v >= 0.01)]
+        measured["measured_rest_s"] = (moving[-1] if moving else failed_at) - failed_at
+        assert measured["measured_rest_s"] <= rest + 0.3, measured
+    return measured
+
+
+# ------------------------------------------------------------------------------ one writer per input
+
+
+class SecondJointStateWriter:
+    """A second DDS writer on the robot's joint-state topic, in this process: once swmrctl's reader has matched it,
+    it republishes the fake robot's newest joint state (heard by the spy `states`) with every steering 0.4 rad off,
+    every velocity 0 and a fresh stamp, at 100 Hz. `first`: the monotonic time it saw swmrctl's reader matched
+    (the reader matches it at the same discovery exchange)."""
+
+    def __init__(self, bus: Bus, states: Spy):
+        self.bus, self.states = bus, states
+        self.writer = DataWriter(bus.participant, bus.topic("joint_states", JointState), qos=QOS)
+        self.first: float | None = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _matched_elsewhere(self) -> bool:
+        ours = self.bus.participant.get_guid()
+        return any(self.writer.get_matched_subscription_data(h).participant_key != ours
+                   for h in self.writer.get_matched_subscriptions())
+
+    def _run(self) -> None:
+        steer = {w.steer.joint for w in self.bus.robot.hardware.wheels}
+        while not self._matched_elsewhere() and not self._stop.wait(0.002):
+            pass
+        self.first = time.monotonic()
+        robot = robot_writer(self.states)
+        while not self._stop.is_set():
+            newest = next(m for _, m in reversed(self.states.messages)
+                          if m.sample_info.publication_handle == robot)
+            position = [p + 0.4 if name in steer else p for name, p in zip(newest.name, newest.position)]
+            msg = JointState(newest.header, list(newest.name), position, [0.0] * len(position),
+                             [0.0] * len(position))
+            msg.header.stamp = Time.from_seconds(time.time())
+            self.writer.write(msg)
+            self._stop.wait(0.01)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join()
+
+
+def start_interop_writer(bus: Bus, later: bool) -> subprocess.Popen:
+    """A real ROS 2 node (ros2_interop_node.py), up, whose rclpy publisher on the robot's joint-state topic (every
+    steering 0.4 rad, velocities 0, at 100 Hz, for 30 s) is created at once, or (`later`) when it gets SIGUSR1."""
+    joints = [j for w in bus.robot.hardware.wheels for j in (w.drive.joint, w.steer.joint)]
+    env = ros_node_env(bus.domain, bus.tmp / "fastdds.xml")
+    process = bus.start("ros", str(INTEROP_NODE), "--namespace", bus.namespace, "--topic",
+                        bus.robot.hardware.topics.joint_states, "--joints", ",".join(joints),
+                        "--steer-positions", ",".join(["0.4"] * bus.robot.n), "--commands", "1000000",
+                        *(["--publish-on-sigusr1"] if later else []), executable=str(ROS_PYTHON), env=env)
+    wait_until(lambda: '"ready"' in bus.output("ros") or process.poll() is not None, 30)
+    assert process.poll() is None, bus.output("ros")
+    return process
+
+
+def second_writer_tests(trajectory: Callable[[Path], Path]) -> tuple[Callable, Callable]:
+    """The tests of one writer per input every ROS target's file runs against its fake robot (the file's `bus`
+    fixture), for the file to bind to names of its own that begin with test_:
+
+    - a second joint-state writer mid-run (a cyclonedds writer of this process, or an rclpy publisher of a real
+      ROS 2 node) is a fault: the stop begins within 0.2 s of its first sample reaching swmrctl (measured: the
+      drive commands fall from then on, at the deceleration bound), the base is at rest within v/a of it, exit 1
+      with the reason named;
+    - a second writer already there refuses the start: exit 1, the reason named, nothing commanded.
+    """
+
+    @pytest.mark.parametrize("kind", ["cyclonedds", "rclpy"])
+    def mid_run(bus, kind):
+        if kind == "rclpy" and not ROS_PYTHON.exists():
+            pytest.skip(NO_ROS)
+        commands, states = drive_command_spy(bus), bus.spy("joint_states", JointState)
+        node = start_interop_writer(bus, later=True) if kind == "rclpy" else None
+        bus.start_fake()
+        track = bus.start_track("--trajectory", str(trajectory(bus.tmp)))
+        wait_until(lambda: (commands.messages and np.any(commanded_speeds(bus, commands)[-1][1] > 0.05))
+                   or track.poll() is not None, 60)
+        assert track.poll() is None, bus.output("track")
+        if kind == "rclpy":  # the node is up: its publisher appears now
+            node.send_signal(signal.SIGUSR1)
+            wait_until(lambda: second_heard(states) is not None, 10)
+            first = second_heard(states)
+        else:
+            writer = SecondJointStateWriter(bus, states)
+            wait_until(lambda: writer.first is not None, 10)
+            first = writer.first
+        try:
+            assert track.wait(timeout=30) == 1, bus.output("track")
+            # From the writer's first sample heard here (rclpy) or its creation (cyclonedds): the time includes
+            # swmrctl's discovery of it, which Fast DDS's announcements make slower and less regular (0.04-0.4 s).
+            measured = assert_ramped_to_rest(bus, commands, first, 0.2 if kind == "cyclonedds" else 0.5, states)
+        finally:
+            if kind == "cyclonedds":
+                writer.close()
+        output = bus.output("track")
+        topic = dds_topic(bus.namespace, bus.robot.hardware.topics.joint_states)
+        assert f"SecondWriter during the run: a second writer on {topic}: " in output, output
+        assert "one writer per robot input" in output and "brought to rest" in output and "Traceback" not in output
+        print(f"second writer ({kind}): {measured}")
+
+    @pytest.mark.parametrize("kind", ["cyclonedds", "rclpy"])
+    def at_start(bus, kind):
+        if kind == "rclpy" and not ROS_PYTHON.exists():
+            pytest.skip(NO_ROS)
+        commands = drive_command_spy(bus)
+        bus.start_fake()
+        if kind == "rclpy":
+            start_interop_writer(bus, later=False)
+        else:
+            writer = bus.writer("joint_states", JointState)  # matched, silent  # noqa: F841 (kept)
+        track = bus.start_track("--trajectory", str(trajectory(bus.tmp)))
+        assert track.wait(timeout=60) == 1, bus.output("track")
+        output = bus.output("track")
+        topic = dds_topic(bus.namespace, bus.robot.hardware.topics.joint_states)
+        assert f"error: a second writer on {topic}: " in output and "Nothing was commanded" in output, output
+        assert "Traceback" not in output
+        time.sleep(0.2)
+        assert commands.messages == []
+
+    return mid_run, at_start
+
+
+def second_heard(states: Spy) -> float | None:
+    """When the joint-state spy first heard a writer other than the robot's, or None."""
+    robot = robot_writer(states) if states.messages else None
+    return next((t for t, m in list(states.messages) if m.sample_info.publication_handle != robot), None)

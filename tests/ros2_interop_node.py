@@ -3,11 +3,14 @@
 It publishes sensor_msgs/JointState on <ns>/drives/joint_states at 100 Hz (the given joints, steering
 positions as given, all else zero), subscribes trajectory_msgs/JointTrajectory on <ns>/drives/joint_trajectory,
 prints every command it receives as one JSON line, and after --commands of them prints the ROS graph's
-topics and types as a last JSON line and exits (or after --timeout seconds).
+topics and types as a last JSON line and exits (or after --timeout seconds). It prints {"ready": true} once
+subscribed. `--topic` publishes the joint states on another topic; `--publish-on-sigusr1` creates their publisher
+only when the node gets SIGUSR1 (a second writer appearing on a running robot's topic).
 """
 
 import argparse
 import json
+import signal
 import time
 
 import rclpy
@@ -23,7 +26,11 @@ def main() -> None:
     parser.add_argument("--steer-positions", required=True, help="comma-separated, one per wheel [rad]")
     parser.add_argument("--commands", type=int, default=5)
     parser.add_argument("--timeout", type=float, default=30.0)
+    parser.add_argument("--topic", default="drives/joint_states")
+    parser.add_argument("--publish-on-sigusr1", action="store_true")
     args = parser.parse_args()
+    if args.publish_on_sigusr1:  # blocked in every thread (rclpy's start later): only sigwait takes it
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGUSR1})
     joints = args.joints.split(",")
     steer = [float(v) for v in args.steer_positions.split(",")]
 
@@ -43,7 +50,10 @@ def main() -> None:
         }), flush=True)
 
     node.create_subscription(JointTrajectory, "drives/joint_trajectory", on_command, qos)
-    publisher = node.create_publisher(JointState, "drives/joint_states", qos)
+    print(json.dumps({"ready": True}), flush=True)
+    if args.publish_on_sigusr1:
+        signal.sigwait({signal.SIGUSR1})
+    publisher = node.create_publisher(JointState, args.topic, qos)
     positions = [steer[k // 2] if k % 2 else 0.0 for k in range(len(joints))]
     start = time.monotonic()
     while len(received) < args.commands and time.monotonic() - start < args.timeout:

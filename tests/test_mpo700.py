@@ -23,7 +23,7 @@ import pytest
 pytest.importorskip("cyclonedds")
 
 from dds_bus import (  # noqa: E402  (sets CYCLONEDDS_URI)
-    NO_ROS, Bus, Spy, assert_dry_run_table, target_tests, wait_until,
+    NO_ROS, Bus, Spy, assert_dry_run_table, second_writer_tests, target_tests, wait_until,
 )
 from dds_loopback import FASTDDS_LOOPBACK, ROS_PYTHON  # noqa: E402
 
@@ -187,6 +187,10 @@ def test_line_from_parallel_wheels_against_the_fake_drive(bus):
 # each baseline along a short line; the odometry and /tf a ROS 2 node hears (dds_bus.target_tests)
 test_each_baseline_against_the_fake_drive, test_a_ros2_node_hears_odometry_and_tf_during_a_run = \
     target_tests(short_line)
+
+# one writer per input: a second joint-state writer mid-run stops the robot, one at start refuses it (dds_bus)
+test_a_second_joint_state_writer_stops_the_robot, test_a_second_joint_state_writer_refuses_the_start = \
+    second_writer_tests(short_line)
 
 
 # --------------------------------------------------------------------------------------------- safety
@@ -412,7 +416,7 @@ def test_a_ros2_node_sees_our_topics_and_takes_our_commands(bus):
     assert graph[f"{ns}/drives/joint_trajectory"] == ["trajectory_msgs/msg/JointTrajectory"]
     assert graph[f"{ns}/drives/joint_states"] == ["sensor_msgs/msg/JointState"]
     assert graph[f"{ns}/emergency_stop_state"] == ["neo_msgs2/msg/EmergencyStopState"]
-    commands = lines[:-1]
+    commands = [line for line in lines[:-1] if "joint_names" in line]  # after its {"ready": true}
     assert len(commands) >= 5
     for received in commands:
         assert received["joint_names"] == JOINTS and received["points"] == 1

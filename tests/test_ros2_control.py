@@ -17,7 +17,7 @@ import pytest
 pytest.importorskip("cyclonedds")
 
 from dds_bus import (  # noqa: E402  (sets CYCLONEDDS_URI)
-    Bus, assert_dry_run_table, last_logged_pose, quarter_turn, target_tests, wait_until,
+    Bus, assert_dry_run_table, last_logged_pose, quarter_turn, second_writer_tests, target_tests, wait_until,
 )
 from hw.ros_types import Bool, Float64MultiArray, JointState, Odometry, TFMessage, dds_topic  # noqa: E402
 from swmrctl.config import ConfigError, load_robot  # noqa: E402
@@ -157,6 +157,10 @@ def test_a_three_wheeled_base_turns_and_translates_to_its_end(bus):
 
 # each baseline along the quarter turn; the odometry and /tf a ROS 2 node hears (dds_bus.target_tests)
 test_each_baseline_on_the_fake_base, test_a_ros2_node_hears_odometry_and_tf_during_a_run = target_tests(quarter_turn)
+
+# one writer per input: a second joint-state writer mid-run stops the base, one at start refuses it (dds_bus)
+test_a_second_joint_state_writer_stops_the_base, test_a_second_joint_state_writer_refuses_the_start = \
+    second_writer_tests(quarter_turn)
 
 
 # ------------------------------------------------------------------------------------------------- safety
