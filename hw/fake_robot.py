@@ -12,7 +12,9 @@ For the tests of swmrctl's watchdogs a fake can misbehave, `--fault-after S` sec
 publisher, a replayed bag), `stamps:OFFSET` stamps every joint state from then OFFSET s off, `frozen` publishes
 the joint state of that moment for ever (freshly stamped, as a stale second publisher), `nan-velocity` one joint
 state with a NaN drive velocity, `nan-position` NaN drive positions in every joint state, `silent-estop` stops
-publishing the e-stop state. OFFSET `zero` stamps them 0.
+publishing the e-stop state, `mute:SECONDS` publishes no joint state for SECONDS (a lost stream: the wheels go on
+with the commands that still come, and are seen again after it). OFFSET `zero` stamps them 0. SIGUSR1 starts the
+fault at once (whatever `--fault-after` says), once a command has come.
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ from .ros_types import Header, JointState, Time, dds_topic
 from .sim import Simulator
 
 # The drives' own bounds: the MPO-700 driver's steering loop's max_steer_vel and its motors' top speed.
-FAULTS = ("burst", "stamps", "frozen", "nan-velocity", "nan-position", "silent-estop")
+FAULTS = ("burst", "stamps", "frozen", "nan-velocity", "nan-position", "silent-estop", "mute")
 BURST = 5  # joint states in a burst
 DRIVER_LIMITS = Bounds(drive_velocity=(-0.94, 0.94), drive_acceleration=(-10.0, 10.0), steer_velocity=(-8.0, 8.0))
 
@@ -106,12 +108,19 @@ class FakeRobot:
             return None
         return self.fault
 
+    def fault_now(self) -> None:
+        """Start the fault now (if a command has come: the fault's time counts from the first)."""
+        if self.first_command is not None:
+            self.fault_after = time.monotonic() - self.first_command
+
     def _faulty_stamp(self, stamp: float) -> Header:
         return Header(Time.from_seconds(0.0 if self.fault_offset == "zero" else stamp + float(self.fault_offset)), "")
 
-    def joint_state(self, msg: JointState, fault: str | None, stamp: float) -> list[JointState]:
+    def joint_state(self, msg: JointState, fault: str | None, stamp: float, now: float) -> list[JointState]:
         """What is published instead of `msg` under `fault`."""
         drives = [k for k, name in enumerate(msg.name) if name in self.joints.drive_joints]
+        if fault == "mute":
+            return [] if now - self.first_command < self.fault_after + float(self.fault_offset) else [msg]
         if fault == "burst":
             self.fault = None  # once
             shifted = JointState(self._faulty_stamp(stamp), msg.name, msg.position, msg.velocity, msg.effort)
@@ -145,7 +154,7 @@ class FakeRobot:
         header = Header(Time.from_seconds(stamp), "")
         msg = JointState(header, names, position[order].tolist(), velocity[order].tolist(), [0.0] * len(names))
         fault = self.faulty(now)
-        for msg in self.joint_state(msg, fault, stamp):
+        for msg in self.joint_state(msg, fault, stamp, now):
             self.joint_states.write(msg)
         if fault != "silent-estop":
             self.publish_more(header, k)
@@ -178,7 +187,7 @@ def fake_main(make, argv, prog: str, description: str, robot: str, add_arguments
     parser.add_argument("--rate", type=float, default=100.0, help="joint states per second")
     parser.add_argument("--steering", type=_angles, default=None, help="initial steering angles, paper order [rad]")
     parser.add_argument("--fault", default=None, help=f"misbehave: one of {', '.join(FAULTS)} (burst and stamps "
-                        "take :OFFSET in s)")
+                        "take :OFFSET in s, mute :SECONDS)")
     parser.add_argument("--fault-after", type=float, default=0.0, help="s after the first command")
     add_arguments(parser)
     args = parser.parse_args(argv)
@@ -194,6 +203,7 @@ def fake_main(make, argv, prog: str, description: str, robot: str, add_arguments
         parser.error(f"--steering needs {robot.n} angles")
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
     node = make(robot, args)
+    signal.signal(signal.SIGUSR1, lambda *_: node.fault_now())
     node.say("ready")
     try:
         node.run()

@@ -181,6 +181,8 @@ class RosTarget(Target):
         deadline = time.monotonic() + timeout
         while True:
             try:
+                # The odometry is not used until the first step: a gap while connecting is none of its concern.
+                self.intake.stamps.resume()
                 self._receive()
                 self._check_writers()
             except (JointStatesLost, OdometryUntrusted, SecondWriter) as exc:

@@ -36,7 +36,7 @@ from cyclonedds.topic import Topic  # noqa: E402
 
 from hw.ros_options import RosOptions  # noqa: E402
 from hw.ros_dds import QOS  # noqa: E402
-from hw.ros_types import Float64MultiArray, JointState, JointTrajectory, Time, dds_topic  # noqa: E402
+from hw.ros_types import Float64MultiArray, JointState, JointTrajectory, Odometry, Time, dds_topic  # noqa: E402
 
 from conftest import with_approaches  # noqa: E402
 
@@ -292,6 +292,17 @@ def commanded_speeds(bus: Bus, spy: Spy) -> list[tuple[float, np.ndarray]]:
     return [(t, np.abs(np.asarray(m.data)) * radius) for t, m in spy.messages]
 
 
+def wait_until_travelled(odometry: Spy, track: subprocess.Popen, distance: float = 0.1) -> None:
+    """Until the run's odometry (a spy on `odom`) has the base `distance` [m] from where it started (or `swmrctl
+    track` ended): it is under way, past steering its wheels into the start."""
+
+    def travelled() -> float:
+        poses = [m.pose.pose.position for _, m in odometry.messages[:1] + odometry.messages[-1:]]
+        return math.dist((poses[0].x, poses[0].y), (poses[-1].x, poses[-1].y)) if poses else 0.0
+
+    wait_until(lambda: travelled() >= distance or track.poll() is not None, 60)
+
+
 def robot_writer(states: Spy) -> int:
     """The publication handle of the first writer the joint-state spy heard (the fake robot, started first)."""
     return states.messages[0][1].sample_info.publication_handle
@@ -412,11 +423,11 @@ def second_writer_tests(trajectory: Callable[[Path], Path]) -> tuple[Callable, C
         if kind == "rclpy" and not ROS_PYTHON.exists():
             pytest.skip(NO_ROS)
         commands, states = drive_command_spy(bus), bus.spy("joint_states", JointState)
+        odometry = bus.spy("odom", Odometry)
         node = start_interop_writer(bus, later=True) if kind == "rclpy" else None
         bus.start_fake()
         track = bus.start_track("--trajectory", str(trajectory(bus.tmp)))
-        wait_until(lambda: (commands.messages and np.any(commanded_speeds(bus, commands)[-1][1] > 0.05))
-                   or track.poll() is not None, 60)
+        wait_until_travelled(odometry, track)
         assert track.poll() is None, bus.output("track")
         if kind == "rclpy":  # the node is up: its publisher appears now
             node.send_signal(signal.SIGUSR1)
@@ -466,3 +477,63 @@ def second_heard(states: Spy) -> float | None:
     """When the joint-state spy first heard a writer other than the robot's, or None."""
     robot = robot_writer(states) if states.messages else None
     return next((t for t, m in list(states.messages) if m.sample_info.publication_handle != robot), None)
+
+
+def stop_tests(trajectory: Callable[[Path], Path]) -> tuple[Callable, Callable]:
+    """How a failure mid-run stops the robot, on every ROS target against its fake robot (the file's `bus` fixture),
+    for the file to bind to names of its own that begin with test_: from what the wheels measurably do, every drive
+    ramped to zero at the deceleration bound, the steering held, at rest within v/a of the failure's detection
+    (assert_ramped_to_rest):
+
+    - the joint-state stream lost while the base moves (the fake mutes it for 1 s; the wheels are seen again after);
+    - the controller failing mid-run (an exception in the tracker's step, in this process: a solver's failure).
+    """
+
+    def lost_stream(bus):
+        commands, states = drive_command_spy(bus), bus.spy("joint_states", JointState)
+        odometry = bus.spy("odom", Odometry)
+        fake = bus.start_fake("--fault", "mute:1.0", "--fault-after", "1e9")
+        track = bus.start_track("--trajectory", str(trajectory(bus.tmp)))
+        wait_until_travelled(odometry, track)
+        fake.send_signal(signal.SIGUSR1)  # mute from now on
+        assert track.wait(timeout=60) == 1, bus.output("track")
+        output = bus.output("track")
+        assert "JointStatesLost during the run: no joint state on" in output and "brought to rest" in output, output
+        speeds = measured_speeds(bus, states)
+        lost = next(t0 for (t0, _), (t1, _) in zip(speeds, speeds[1:]) if t1 - t0 > 0.5)  # the last before the gap
+        measured = assert_ramped_to_rest(bus, commands, lost, bus.robot.hardware.joint_state_timeout + 0.1, states)
+        assert measured["speed_at_failure"] > 0.05, measured  # it was moving
+        print(f"lost joint-state stream: {measured}")
+
+    def controller_fails(bus, monkeypatch):
+        from hw.mpo700 import Mpo700
+        from hw.ros2_control import Ros2Control
+        from swmrctl.app import build_scenario
+        from swmrctl.errors import RunFailed
+        from swmrctl.run import run_loop
+
+        commands, states = drive_command_spy(bus), bus.spy("joint_states", JointState)
+        bus.start_fake()
+        scenario = build_scenario(bus.robot.source, trajectory(bus.tmp), "clarabel-rti")
+        target = {"mpo700": Mpo700, "ros2-control": Ros2Control}[bus.target](
+            scenario.robot, scenario.reference.start_pose(), bus.ros)
+        step, failed = scenario.tracker.step, []
+
+        def failing_step(meas):
+            cmd, info = step(meas)
+            if info.state.name == "MOVING" and float(np.max(np.abs(cmd.drive_velocity))) > 0.05:
+                failed.append(time.monotonic())
+                raise FloatingPointError("injected")
+            return cmd, info
+
+        monkeypatch.setattr(scenario.tracker, "step", failing_step)
+        try:
+            with pytest.raises(RunFailed, match="FloatingPointError during the run: injected; the robot was brought "
+                                                "to rest"):
+                run_loop(scenario.tracker, target, 60.0, realtime=True)
+        finally:
+            target.close()
+        measured = assert_ramped_to_rest(bus, commands, failed[0], 0.05, states)
+        print(f"controller failure: {measured}")
+
+    return lost_stream, controller_fails

@@ -23,13 +23,14 @@ import pytest
 pytest.importorskip("cyclonedds")
 
 from dds_bus import (  # noqa: E402  (sets CYCLONEDDS_URI)
-    NO_ROS, Bus, Spy, assert_dry_run_table, second_writer_tests, target_tests, wait_until,
+    NO_ROS, Bus, Spy, assert_dry_run_table, assert_ramped_to_rest, second_writer_tests, stop_tests, target_tests, wait_until,
 )
 from dds_loopback import FASTDDS_LOOPBACK, ROS_PYTHON  # noqa: E402
 
 from swmrctl.interfaces import State, WheelCommand  # noqa: E402
 from hw.mpo700 import Mpo700  # noqa: E402
 from hw.ros_types import (  # noqa: E402
+    EMFREE,
     EmergencyStopState,
     JointState,
     JointTrajectory,
@@ -192,6 +193,10 @@ test_each_baseline_against_the_fake_drive, test_a_ros2_node_hears_odometry_and_t
 test_a_second_joint_state_writer_stops_the_robot, test_a_second_joint_state_writer_refuses_the_start = \
     second_writer_tests(short_line)
 
+# a lost joint-state stream and a failing controller: the drives ramped to rest from what they do (dds_bus)
+test_a_lost_joint_state_stream_ramps_the_robot_to_rest, test_a_failing_controller_ramps_the_robot_to_rest = \
+    stop_tests(short_line)
+
 
 # --------------------------------------------------------------------------------------------- safety
 
@@ -207,6 +212,7 @@ def start_moving(bus, *fake_args: str) -> tuple[Spy, subprocess.Popen, subproces
 
 def test_lost_joint_states_stop_the_robot(bus):
     commands, fake, track = start_moving(bus)
+    killed = time.monotonic()
     fake.kill()
     assert track.wait(timeout=30) == 1
     output = bus.output("track")
@@ -214,15 +220,21 @@ def test_lost_joint_states_stop_the_robot(bus):
     assert "Traceback" not in output
     assert "(hardware.joint_state_timeout 0.1 s)" in output
     assert_brought_to_rest(commands)
+    assert_ramped_to_rest(bus, commands, killed, ROBOT.hardware.joint_state_timeout + 0.1)
 
 
 def test_emergency_stop_stops_the_robot(bus):
+    """The driver stops the wheels itself; swmrctl's commands ramp down from what they measurably do, at the
+    deceleration bound (dds_bus.assert_ramped_to_rest: at rest within v/a of the e-stop)."""
+    estop, states = bus.spy("emergency_stop_state", EmergencyStopState), bus.spy("joint_states", JointState)
     commands, fake, track = start_moving(bus, "--emergency-stop-after", "1.0")
     assert track.wait(timeout=30) == 1
     output = bus.output("track")
     assert "the robot's emergency stop is EMSTOP (software)" in output and "brought to rest" in output
     assert "Traceback" not in output
     assert_brought_to_rest(commands)
+    pressed = next(t for t, msg in estop.messages if msg.emergency_state != EMFREE)
+    assert_ramped_to_rest(bus, commands, pressed, 0.2, states)
 
 
 def test_sigterm_stops_the_robot(bus):

@@ -17,7 +17,8 @@ import pytest
 pytest.importorskip("cyclonedds")
 
 from dds_bus import (  # noqa: E402  (sets CYCLONEDDS_URI)
-    Bus, assert_dry_run_table, last_logged_pose, quarter_turn, second_writer_tests, target_tests, wait_until,
+    Bus, assert_dry_run_table, assert_ramped_to_rest, last_logged_pose, quarter_turn, second_writer_tests,
+    stop_tests, target_tests, wait_until,
 )
 from hw.ros_types import Bool, Float64MultiArray, JointState, Odometry, TFMessage, dds_topic  # noqa: E402
 from swmrctl.config import ConfigError, load_robot  # noqa: E402
@@ -162,6 +163,10 @@ test_each_baseline_on_the_fake_base, test_a_ros2_node_hears_odometry_and_tf_duri
 test_a_second_joint_state_writer_stops_the_base, test_a_second_joint_state_writer_refuses_the_start = \
     second_writer_tests(quarter_turn)
 
+# a lost joint-state stream and a failing controller: the drives ramped to rest from what they do (dds_bus)
+test_a_lost_joint_state_stream_ramps_the_base_to_rest, test_a_failing_controller_ramps_the_base_to_rest = \
+    stop_tests(quarter_turn)
+
 
 # ------------------------------------------------------------------------------------------------- safety
 
@@ -178,12 +183,14 @@ def start_moving(bus, *fake_args: str, robot: str | None = None):
 
 def test_silent_joint_states_stop_the_base(bus):
     (steering, drive, states), fake, track = start_moving(bus)
+    killed = time.monotonic()
     fake.kill()
     assert track.wait(timeout=30) == 1
     output = bus.output("track")
     assert "JointStatesLost during the run: no joint state on" in output and "brought to rest" in output
     assert "(hardware.joint_state_timeout 0.1 s)" in output and "Traceback" not in output
     assert_brought_to_rest(bus, drive, steering, states)
+    assert_ramped_to_rest(bus, drive, killed, ROBOT.hardware.joint_state_timeout + 0.1)
 
 
 def test_the_emergency_stop_stops_the_base(bus):
@@ -197,6 +204,9 @@ def test_the_emergency_stop_stops_the_base(bus):
     assert "brought to rest" in output and "Traceback" not in output
     assert estop.messages[-1][1].data is True
     assert_brought_to_rest(bus, drive, steering, states)
+    # The base stops its wheels itself; the commands ramp down from what they measurably do (dds_bus).
+    pressed = next(t for t, msg in estop.messages if msg.data)
+    assert_ramped_to_rest(bus, drive, pressed, 0.2, states)
 
 
 def test_sigterm_stops_the_base_and_odometry_can_be_off(bus):
