@@ -315,7 +315,7 @@ class RosTarget(Target):
             time.sleep(POLL / 5)
 
     def counters(self) -> dict:
-        return {"odometry": self.intake.stamps.counters()}
+        return {"odometry": self.intake.stamps.counters(), "control_loop": self.loop.counters()}
 
     def close(self) -> None:
         # Deleting the participant deletes its readers and writers.

@@ -114,6 +114,19 @@ def assert_baseline_result(summary) -> None:
         assert all("beyond the wheel limits" in why or "steering flip" in why for why in reasons), reasons
 
 
+def assert_in_real_time(summary: dict, rate_hz: float) -> None:
+    """One control step per period: the run never ahead of the period's grid, and behind it only by what the loop
+    watch's summary accounts for (`control_loop`: steps that missed their period, the time lost). On an idle
+    machine nothing is lost (the run lasts its steps' periods within 2 %); beside two CPU-bound processes steps
+    miss their period, and this still holds."""
+    loop, nominal = summary["control_loop"], summary["steps"] / rate_hz
+    assert loop["steps"] == summary["steps"], loop
+    assert summary["duration_s"] >= 0.98 * nominal, (summary["duration_s"], nominal)
+    assert loop["behind_s"] == pytest.approx(summary["duration_s"] - nominal, abs=2.0 / rate_hz), loop
+    if summary["duration_s"] > 1.02 * nominal:
+        assert loop["late_steps"] > 0 and loop["interval_max_s"] > 1.5 / rate_hz, loop
+
+
 def wait_until(condition, timeout: float) -> None:
     deadline = time.monotonic() + timeout
     while not condition():

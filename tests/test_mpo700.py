@@ -23,7 +23,7 @@ import pytest
 pytest.importorskip("cyclonedds")
 
 from dds_bus import (  # noqa: E402  (sets CYCLONEDDS_URI)
-    NO_ROS, Bus, Spy, assert_dry_run_table, assert_ramped_to_rest, second_writer_tests, stop_tests, target_tests, wait_until,
+    NO_ROS, Bus, Spy, assert_dry_run_table, assert_in_real_time, assert_ramped_to_rest, second_writer_tests, stop_tests, target_tests, wait_until,
 )
 from dds_loopback import FASTDDS_LOOPBACK, ROS_PYTHON  # noqa: E402
 
@@ -129,8 +129,8 @@ def test_tracks_the_circle_against_the_fake_drive(bus):
     assert summary["singularity"]["steering_flips"] == 0
     assert summary["final"]["e_p"] < 0.02
     assert summary["tracking"]["e_p_max"] < 0.05
-    # In real time: one step per control period.
-    assert summary["duration_s"] == pytest.approx(summary["steps"] / ROBOT.control.rate_hz, rel=0.02)
+    # In real time: one step per control period (behind it only by the steps the summary counts as late).
+    assert_in_real_time(summary, ROBOT.control.rate_hz)
     span = commands.messages[-1][0] - commands.messages[0][0]
     assert span == pytest.approx(summary["duration_s"], rel=0.05)
 

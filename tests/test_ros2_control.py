@@ -17,7 +17,7 @@ import pytest
 pytest.importorskip("cyclonedds")
 
 from dds_bus import (  # noqa: E402  (sets CYCLONEDDS_URI)
-    Bus, assert_dry_run_table, assert_ramped_to_rest, last_logged_pose, quarter_turn, second_writer_tests,
+    Bus, assert_dry_run_table, assert_in_real_time, assert_ramped_to_rest, last_logged_pose, quarter_turn, second_writer_tests,
     stop_tests, target_tests, wait_until,
 )
 from hw.ros_types import Bool, Float64MultiArray, JointState, Odometry, TFMessage, dds_topic  # noqa: E402
@@ -132,7 +132,7 @@ def test_a_three_wheeled_base_turns_and_translates_to_its_end(bus):
     assert summary["fsm_states"] == with_approaches(["Ready", "NoICR", *FULL_RUN], summary)
     assert summary["final"]["e_p"] < 0.02 and summary["tracking"]["e_p_max"] < 0.05
     assert summary["bounds"]["violations"] == 0
-    assert summary["duration_s"] == pytest.approx(summary["steps"] / ROBOT.control.rate_hz, rel=0.02)
+    assert_in_real_time(summary, ROBOT.control.rate_hz)  # one step per period, behind only by late steps counted
     # It turned a quarter and went 0.8 m along x and y.
     x, y, theta = last_logged_pose(bus.tmp / "run")
     assert (x, y, theta) == pytest.approx((0.8, 0.8, math.pi / 2), abs=0.03)

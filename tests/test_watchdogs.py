@@ -13,6 +13,7 @@ import os
 import signal
 import time
 
+import numpy as np
 import pytest
 
 pytest.importorskip("cyclonedds")
@@ -233,3 +234,44 @@ def test_an_emergency_stop_pressed_at_start_moves_nothing_and_says_so(bus):
     assert "Nothing was commanded" in output and "brought to rest" not in output and "Traceback" not in output
     time.sleep(0.2)
     assert commands.messages == []
+
+
+# ------------------------------------------------------------------------ the rules' logic, on a simulated clock
+
+
+def test_the_ramp_to_rest_falls_at_the_deceleration_bound_on_the_time_that_passed():
+    """RestRamp: from the measured drive velocities (one beyond the limit clipped to it), every drive at most the
+    limit, falling by the bound times the time that really passed (late steps included), sign kept, to 0 in v/a."""
+    from hw.stop_requests import RestRamp
+
+    ramp = RestRamp([0.1, 0.2, 0.3, 0.4], [0.3, -0.9, 1.2, 0.0], deceleration=0.5, limit=0.9, start=100.0)
+    assert ramp.duration == pytest.approx(1.8)
+    period, previous = 0.01, np.array([0.3, -0.9, 0.9, 0.0])
+    for now in [100.0, 100.01, 100.05, 100.3, 100.31, 101.0, 101.79]:  # late steps among them
+        cmd = ramp.command(now, period)
+        elapsed = now - 100.0 + period
+        np.testing.assert_allclose(np.abs(cmd.drive_velocity), np.maximum([0.3 - 0.5 * elapsed, 0.9 - 0.5 * elapsed,
+                                                                           0.9 - 0.5 * elapsed, 0.0], 0.0))
+        assert np.all(np.abs(cmd.drive_velocity) <= np.abs(previous) + 1e-12)
+        assert np.all(cmd.drive_velocity * previous >= 0)  # never reversed
+        np.testing.assert_array_equal(cmd.beta, [0.1, 0.2, 0.3, 0.4])
+        np.testing.assert_array_equal(cmd.steer_rate, 0.0)
+        previous = cmd.drive_velocity
+    assert not np.any(ramp.command(101.8, period).drive_velocity)
+
+
+def test_the_loop_watch_counts_late_steps_on_the_time_that_passed(monkeypatch):
+    """A late step (within control_overrun) is counted, not a stall; the summary's behind_s is the time the steps
+    fell behind the period's grid."""
+    from hw import loop_watch
+
+    clock = iter([0.0, 0.01, 0.02, 0.06, 0.07, 0.08, 0.2])
+    monkeypatch.setattr(loop_watch.time, "monotonic", lambda: next(clock))
+    watch = loop_watch.LoopWatch(0.01, 0.1)
+    for _ in range(6):
+        watch.measured()
+    counters = watch.counters()
+    assert (counters["steps"], counters["late_steps"]) == (6, 1)
+    assert counters["interval_max_s"] == pytest.approx(0.04) and counters["behind_s"] == pytest.approx(0.03)
+    with pytest.raises(loop_watch.ControlLoopStalled, match="0.120 s between two steps"):
+        watch.measured()  # 0.12 s after the last: more than a period + control_overrun
