@@ -99,17 +99,18 @@ class RosTarget(Target):
         self._writers: list[DataWriter] = []
         self._inputs: list[OneWriter] = []  # the robot's inputs: one writer each
 
-        self._participant = DomainParticipant(domain_id)
-        self._created = time.monotonic()
-        self._joint_states = self._robot_input("joint_states", JointState)
-        self._joint_state_writer = self._inputs[-1]
-        self._open()
         self.odometry_out = None
-        if not dry_run and hw.odometry.publish:
-            self.odometry_out = OdometryOut(self._participant, hw.odometry, self.namespace)
+        # Before the participant: a signal from now on ends the wait for the robot as one while waiting does.
         self.signals.install()
-        self.t0 = time.monotonic()
         try:
+            self._participant = DomainParticipant(domain_id)
+            self._created = time.monotonic()
+            self._joint_states = self._robot_input("joint_states", JointState)
+            self._joint_state_writer = self._inputs[-1]
+            self._open()
+            if not dry_run and hw.odometry.publish:
+                self.odometry_out = OdometryOut(self._participant, hw.odometry, self.namespace)
+            self.t0 = time.monotonic()
             self._connect(hw.startup_timeout)
         except KeyboardInterrupt as exc:
             self.close()
