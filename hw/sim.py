@@ -69,7 +69,7 @@ class Simulator(Target):
 
     def measure(self) -> Measurement:
         if self.odometry is None:
-            return Measurement(self.t, self.pose.copy(), self.beta.copy())
+            return Measurement(self.t, self.pose.copy(), self.beta.copy(), drive=self.drive_velocity.copy())
         o, rng = self.options, self._rng
         n = self.kinematics.n
         steer_angle = self.beta + (rng.normal(0.0, o.noise_steering, n) if o.noise_steering else 0.0)

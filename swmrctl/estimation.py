@@ -33,6 +33,7 @@ class WheelOdometry:
         self.twist = np.zeros(3)
         self.slip = 0.0  # residual of the last least-squares fit [m/s]
         self.stamp: float | None = None  # time of the last joint state [s]
+        self.drive: np.ndarray | None = None  # driving velocities v_iW of the last joint state [m/s]
 
     def update(self, stamp: float, steer_angle, steer_rate, drive_velocity) -> None:
         """Take one joint state: steering angles beta_i [rad] (any branch), their rates omega_i [rad/s],
@@ -49,12 +50,13 @@ class WheelOdometry:
         if self.stamp is not None and stamp > self.stamp:
             self.pose = integrate_pose(self.pose, twist, stamp - self.stamp)
         self.beta, self.twist, self.stamp = beta, twist, stamp
+        self.drive = np.array(drive_velocity, dtype=float)
 
     def measurement(self, t: float) -> Measurement:
         """What the tracker sees at time t (needs at least one joint state)."""
         if self.beta is None:
             raise RuntimeError("no joint state yet")
-        return Measurement(t, self.pose.copy(), self.beta.copy(), self.twist.copy())
+        return Measurement(t, self.pose.copy(), self.beta.copy(), self.twist.copy(), self.drive.copy())
 
 
 class OdometryUntrusted(RuntimeError):

@@ -48,6 +48,8 @@ class Measurement:
     pose: np.ndarray  # (x, y, theta) of the base
     beta: np.ndarray  # measured steering angles, continuous (unwrapped)
     twist: np.ndarray | None = None  # body twist (v_x, v_y, omega) from wheel odometry, when measured
+    drive: np.ndarray | None = None  # measured driving velocity v_iW of every wheel [m/s], when measured (a fault's
+    # stop ramps the wheels down from it: swmrctl.tracker.rest)
 
 
 @dataclass

@@ -16,7 +16,7 @@ from typing import Callable, Protocol
 import numpy as np
 
 from .errors import RunFailed
-from .interfaces import Bounds, State, Target, WheelCommand
+from .interfaces import Bounds, Measurement, State, Target, WheelCommand
 from .run_steps import StepRecord
 from .tracker import StepInfo, Tracker
 
@@ -165,10 +165,10 @@ def run_loop(
             log.wall_s = time.perf_counter() - loop_start
             return log
         except BaseException as exc:
-            if last.beta is not None:
-                target.bring_to_rest(last.beta)
-            log.wall_s = time.perf_counter() - loop_start
             log.failure = _failure_message(exc)
+            if last.meas is not None:
+                _rest_after_failure(log, last, tracker, target, realtime, sink, log.failure)
+            log.wall_s = time.perf_counter() - loop_start
             raise LoopFailed(log.failure, log, isinstance(exc, KeyboardInterrupt)) from exc
         finally:
             log.counters = target.counters()
@@ -179,41 +179,96 @@ def run_loop(
 
 @dataclass
 class _LastMeasured:
-    beta: np.ndarray | None = None  # the steering of the last measurement (what bring_to_rest holds)
+    meas: Measurement | None = None  # the last measurement taken
+    beta: np.ndarray | None = None  # the steering of the last usable measurement (what bring_to_rest holds)
+    ramping: bool = False  # the failure's rest ramp is under way (a failure within it ends it: bring_to_rest)
 
 
 def _steps(log: RunLog, last: _LastMeasured, tracker: Tracker, target: Target, max_duration: float, on_step,
            realtime: bool, sink: LogSink | None) -> None:
-    bounds = tracker.robot.bounds
-    period = tracker.period
-    true_pose = getattr(target, "true_pose", None)  # a target that knows the truth has this method
-    next_step = time.perf_counter()  # realtime: when the next step is due
+    clock = _Pace(tracker.period, realtime)
     while True:
-        meas = target.measure()
-        truth = None if true_pose is None else true_pose()
-        last.beta = meas.beta
-        failures, fallbacks = tracker.nmpc_failures, tracker.fallback_steps
-        t0 = time.perf_counter()
-        raw, info = tracker.step(meas)
-        cmd, violated = clamp_command(raw, info.u, bounds)
-        t1 = time.perf_counter()
-        target.command(cmd)
-        row = StepRow(meas.t, info, cmd, raw, (t1 - t0) * 1e3, getattr(target, "slip", float("nan")), truth)
-        errors = log.add(row, violated, tracker.nmpc_failures - failures, tracker.fallback_steps - fallbacks)
-        if sink is not None:
-            sink.write(row, *errors)
-        if on_step is not None:
-            on_step(meas.t, info.state)
+        _one_step(log, last, tracker, target, target.measure(), on_step, sink)
         if tracker.finished:
             return
-        if meas.t > max_duration:
+        if last.meas.t > max_duration:
             raise RunFailed(f"the robot did not come to rest within {max_duration:.0f} s")
-        if realtime:
-            # Keep the steps on the period's grid: a step that sleeps `period` after its own work
-            # runs slow, and a robot would then travel further per step than the tracker integrates.
+        clock.wait()
+
+
+class _Pace:
+    """Keeps a real-time loop's steps on the period's grid: a step that sleeps `period` after its own work runs
+    slow, and a robot would then travel further per step than the tracker integrates."""
+
+    def __init__(self, period: float, realtime: bool):
+        self.period, self.realtime = period, realtime
+        self.next_step = time.perf_counter()  # when the next step is due
+
+    def wait(self) -> None:
+        if self.realtime:
             now = time.perf_counter()
-            next_step = max(next_step + period, now - period)
-            time.sleep(max(0.0, next_step - now))
+            self.next_step = max(self.next_step + self.period, now - self.period)
+            time.sleep(max(0.0, self.next_step - now))
+
+
+def _one_step(log: RunLog, last: _LastMeasured, tracker: Tracker, target: Target, meas: Measurement, on_step,
+              sink: LogSink | None) -> None:
+    """Measure, step the tracker, clamp, command, record one control step."""
+    true_pose = getattr(target, "true_pose", None)  # a target that knows the truth has this method
+    truth = None if true_pose is None else true_pose()
+    last.meas = meas
+    if np.all(np.isfinite(meas.beta)) and len(meas.beta) == tracker.n:
+        last.beta = meas.beta
+    failures, fallbacks = tracker.nmpc_failures, tracker.fallback_steps
+    t0 = time.perf_counter()
+    raw, info = tracker.step(meas)
+    cmd, violated = clamp_command(raw, info.u, tracker.robot.bounds)
+    t1 = time.perf_counter()
+    target.command(cmd)
+    row = StepRow(meas.t, info, cmd, raw, (t1 - t0) * 1e3, getattr(target, "slip", float("nan")), truth)
+    errors = log.add(row, violated, tracker.nmpc_failures - failures, tracker.fallback_steps - fallbacks)
+    if sink is not None:
+        sink.write(row, *errors)
+    if on_step is not None:
+        on_step(meas.t, info.state)
+
+
+def _rest_after_failure(log: RunLog, last: _LastMeasured, tracker: Tracker, target: Target, realtime: bool,
+                        sink: LogSink | None, why: str) -> None:
+    """After a failure of the loop: the tracker's fault ramp (swmrctl.tracker.rest) brings the wheels to rest from
+    their measured speeds, every step logged; a target that cannot be measured any more is ramped down from the last
+    measurement. Ends with the target's own bring_to_rest, also when anything fails meanwhile."""
+    if last.ramping:
+        return
+    last.ramping = True
+    period = tracker.period
+    try:
+        if not tracker.finished:
+            tracker.fail(why, last.meas)
+        clock = _Pace(period, realtime)
+        measurable = True
+        limit = last.meas.t + tracker.ramp.duration() + 2.0 + 10 * period if tracker.ramp else last.meas.t
+        writing = sink if log.log_failure is None and getattr(sink, "error", None) is None else None
+        while not tracker.finished and last.meas.t <= limit:
+            clock.wait()
+            meas = None
+            if measurable:
+                try:
+                    meas = target.measure()
+                except Exception:
+                    measurable = False
+            if meas is None:  # open loop: the last measurement, its time moved on, no measured drive
+                prev = last.meas
+                meas = Measurement(prev.t + period, prev.pose.copy(), prev.beta.copy())
+            try:
+                _one_step(log, last, tracker, target, meas, None, writing)
+            except LogWriteFailed:
+                writing = None
+    except BaseException:
+        pass
+    finally:
+        if last.beta is not None:
+            target.bring_to_rest(last.beta)
 
 
 @contextmanager

@@ -74,7 +74,7 @@ def summarize(log: RunLog, tracker: Tracker, meta: dict) -> dict:
     steps = log.steps
     if not len(steps):
         summary = {**meta, "rate_hz": tracker.robot.control.rate_hz, "steps": 0, "fsm_states": [],
-                   MOVING_ENDED_BY: None, "events": [], **log.counters}
+                   MOVING_ENDED_BY: None, "fault": None, "events": [], **log.counters}
         summary["result"] = result(summary, tracker, log)
         return summary
     moving = steps.mask(State.MOVING)
@@ -96,6 +96,7 @@ def summarize(log: RunLog, tracker: Tracker, meta: dict) -> dict:
         "duration_s": duration,
         "fsm_states": _fsm_states(steps),
         MOVING_ENDED_BY: tracker.moving_ended_by,
+        "fault": tracker.fault,
         "tracking": tracking,
         "final": final_error,
         "final_approaches": tracker.approaches,
@@ -168,6 +169,9 @@ def result(summary: dict, tracker: Tracker, log: RunLog) -> dict:
     reasons = [why for why in (log.failure, log.log_failure) if why]
     if not summary["steps"]:
         return {"ok": False, "reasons": reasons or ["no control step was run"], "completed": False}
+    fault = summary.get("fault")
+    if fault and fault not in reasons and summary[MOVING_ENDED_BY] not in (NO_PLAN, NO_PLAN_SAFETY_STOP):
+        reasons.append(f"a fault: {fault}; the wheels were brought to rest from their measured speeds")
     tracked = never_tracked(summary)
     if tracked:
         reasons.append(tracked)

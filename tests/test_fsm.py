@@ -284,8 +284,12 @@ def test_no_plan(tracker, monkeypatch):
     monkeypatch.setattr(nmpc, "backend", FailingBackend(nmpc.backend))
     tau = 3.0
     _, info = moving(tracker, tau, tracker.ref.sample(tau)[0], 0.1)  # activated: no plan yet
-    assert_moving_ended_by(tracker, info, "no_plan")
-    assert info.events == ["solver failed (injected failure)", "no plan left"]
+    # a fault: the wheels ramped down from what they do (the rest ramp, rest.py), not from the estimate
+    assert info.rules == ["no_plan"] and info.state == State.STOPPING == tracker.state
+    assert tracker.moving_ended_by == "no_plan" and tracker.fault == "the NMPC had no plan left"
+    assert tracker.ramp is not None and tracker.ramp.steps == 1
+    assert info.events[:2] == ["solver failed (injected failure)", "no plan left"]
+    assert info.events[2].startswith("fault: the NMPC had no plan left")
     assert tracker.nmpc_failures == 1
 
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import errno
 import json
 import os
+import re
 import signal
 import time
 
@@ -49,13 +50,15 @@ def assert_failed_with_folder(result, folder, *needles: str) -> dict:
 
 
 def test_a_start_141_m_off_the_reference_exits_1_saying_why(tmp_path):
-    """Issue 16: exit 0 with 127.9 m final error and 1097 clamps."""
+    """Issue 16: exit 0 with 127.9 m final error and 1097 clamps. The NMPC asks a wheel for several times its drive
+    limit: a fault (issue 25), the wheels brought to rest, nothing clamped and sent."""
     trajectory = write_file(tmp_path, "far.yaml", shipped_text("trajectory", "line") + "start_pose: [100.0, 100.0, 0.0]\n")
     out = tmp_path / "run"
     result = track("--robot", "duo2", "--trajectory", str(trajectory), "--out", str(out))
     summary = assert_failed_with_folder(result, out, "m from the final pose (more than control.goal_distance 0.05 m)",
-                                        "beyond the wheel limits (clamped)")
-    assert "error: the run did not track the trajectory: it ended" in " ".join(result.output.split())
+                                        "more than 3 times its limit")
+    assert "error: the run did not track the trajectory: a fault: wheel" in " ".join(result.output.split())
+    assert summary["bounds"]["violations"] == 0 and summary["moving_ended_by"] == "fault"
     assert summary["final"]["e_p"] > 100 and summary["result"]["completed"] is True
 
 
@@ -65,7 +68,7 @@ def test_a_robot_that_cannot_drive_exits_1(tmp_path):
                                                      ("drive_velocity: 0.9", "drive_velocity: 1.0e-6")))
     out = tmp_path / "run"
     summary = assert_failed_with_folder(track("--robot", str(robot), "--trajectory", "line", "--out", str(out)), out,
-                                        "from the final pose", "beyond the wheel limits (clamped)")
+                                        "from the final pose", "the wheels cannot produce it")
     assert summary["fsm_states"][-1] == "Ready"
 
 
@@ -102,7 +105,10 @@ def test_a_solver_failure_at_the_hand_over_fails_the_run():
     reasons = summary["result"]["reasons"]
     assert summary["result"]["ok"] is False
     assert any("the NMPC's plan ran out after" in why and "(Moving ended by no_plan)" in why for why in reasons)
-    assert any("from the final pose" in why for why in reasons)
+    # a lost plan is a fault: the wheels ramped down from what they do (issue 25), at rest well within v/a + 1 s
+    times = {e["event"]: e["t"] for e in summary["events"]}
+    assert summary["fault"] == "the NMPC had no plan left"
+    assert times["at rest"] - times["no plan left"] <= 0.9 / 0.5 + 1.0
 
 
 def test_isolated_solver_failures_do_not_fail_a_tracked_run():
@@ -156,7 +162,17 @@ def test_a_run_that_fails_while_moving_keeps_its_folder_marked_failed(tmp_path, 
     out = tmp_path / "run"
     summary = assert_failed_with_folder(track("--robot", "duo2", "--trajectory", "line", "--out", str(out)), out,
                                         message)
-    assert summary["steps"] == 199 and summary["result"]["completed"] is False
+    assert summary["steps"] > 199 and summary["result"]["completed"] is False
+    # the stop after the failure is in log.csv: every wheel ramped from what it did to zero within its deceleration
+    # bound, the steering held, at rest at the end (issue 25)
+    states, log = read_log(out / "log.csv", 2)
+    assert len(states) == summary["steps"]
+    drives = np.column_stack([log[f"drive_velocity_{i}"][199:] for i in (1, 2)])
+    bound = 0.98 * 0.5  # duo2's drive_acceleration, less the bound margin
+    assert np.all(np.abs(np.diff(np.abs(drives), axis=0)) <= bound / 75 + 1e-9)
+    assert np.all(drives[-1] == 0) and states[-1] == "Ready"
+    assert np.all(np.abs(np.diff(np.column_stack([log[f"beta_{i}"][199:] for i in (1, 2)]), axis=0)) < 1e-12)
+    assert log["t"][-1] - log["t"][199] <= 0.9 / 0.5 + 1.0
     assert {"robot.yaml", "trajectory.yaml"} <= {p.name for p in out.iterdir()}
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL and signal.getsignal(signal.SIGHUP) is signal.SIG_DFL
 
@@ -290,8 +306,10 @@ def test_a_full_disk_mid_run_stops_the_robot_and_the_summary_claims_only_the_log
     summary = assert_failed_with_folder(track("--robot", "duo2", "--trajectory", "line", "--out", str(out)), out,
                                         "(No space left on device); the robot was brought to rest")
     # every row is written as it comes here: the step whose row did not fit is the last the run took
-    assert (f"log.csv holds the first {summary['steps']} of the run's {summary['steps'] + 1} control steps (cannot "
-            f"write {out / 'log.csv'} (No space left on device)): the summary covers those") in summary["result"]["reasons"]
+    # (the rest ramp after the failure ran on, unlogged: the run took more steps than log.csv holds)
+    assert any(re.fullmatch(f"log.csv holds the first {summary['steps']} of the run's [0-9]+ control steps \\(cannot "
+                            f"write {re.escape(str(out / 'log.csv'))} \\(No space left on device\\)\\): the summary "
+                            "covers those", why) for why in summary["result"]["reasons"])
     assert rested, "the robot was not brought to rest"
     assert 50 < summary["steps"] < 927  # the run has 927 steps; the disk took the first rows only
     assert (out / "log.csv").stat().st_size <= 60_000

@@ -153,9 +153,10 @@ def _no_plan_left(tr, step: Step) -> bool:
 
 
 def _at_rest(tr, step: Step) -> bool:
-    """Every joint below stop_speed, from Stopping's second step on (asked once per step)."""
+    """Every joint below stop_speed, from Stopping's second step on (asked once per step; a fault's rest ramp
+    ends by itself, from the measured wheels)."""
     if step.at_rest is None:
-        step.at_rest = tr.stopping_steps > 0 and bool(np.max(np.abs(tr.open_loop_speeds())) < tr.ctl.stop_speed)
+        step.at_rest = tr.ramp is None and tr.stopping_steps > 0 and bool(np.max(np.abs(tr.open_loop_speeds())) < tr.ctl.stop_speed)
     return step.at_rest
 
 
@@ -210,12 +211,22 @@ def _safety_stop(rule: str) -> Action:
     return action
 
 
-def _stop_by(rule: str) -> Action:
-    """Begin Stopping with the stop planner's gain K (k_stop when the NMPC has no plan left)."""
+def _plan_lost(rule: str) -> Action:
+    """Moving -> Stopping by `rule` (the NMPC has no plan left): a fault, the wheels ramped down from their measured
+    speeds (rest.py), not stopped along an estimate that the failed steps integrated."""
 
     def action(tr, step: Step) -> None:
-        gain = tr.ctl.k_stop if rule == NO_PLAN else tr.stop_decision(step).gain
-        tr.begin_stopping(step, rule, gain)
+        tr.moving_ended_by = rule
+        tr.fail("the NMPC had no plan left", step.meas)
+
+    return action
+
+
+def _stop_by(rule: str) -> Action:
+    """Begin Stopping with the stop planner's gain K."""
+
+    def action(tr, step: Step) -> None:
+        tr.begin_stopping(step, rule, tr.stop_decision(step).gain)
 
     return action
 
@@ -248,7 +259,7 @@ RULES: tuple[Rule, ...] = (
     _moving_ends(NEAREST_REST, _stop_rule(NEAREST_REST), f"{_FINAL_POSE} (nearest predicted rest)"),
     _moving_ends(CLOSEST_AFTER_END, _stop_rule(CLOSEST_AFTER_END), f"{_FINAL_POSE} (closest after the reference's end)"),
     _moving_ends(CRAWLING, _stop_rule(CRAWLING), "a joint crawls off the goal: stopping where the base is"),
-    _moving_ends(NO_PLAN, _no_plan_left, "no plan left"),
+    Rule(NO_PLAN, State.MOVING, _no_plan_left, _plan_lost(NO_PLAN), State.STOPPING, event="no plan left"),
     # the final approach (final_approach.py): at rest off the final pose, NoICR -> Ready -> Starting -> Stopping again
     Rule("final_approach", State.STOPPING, _at_rest_off_goal, final_approach.begin, State.NOICR,
          event="at rest off the final pose: final approach"),
@@ -284,7 +295,7 @@ _WITHOUT = {
     STOPPING: ((OVERRUN, TURNS_BACK, AT_REST_ON_GOAL, NEAREST_REST, CLOSEST_AFTER_END, CRAWLING, NO_PLAN,
                 *FINAL_APPROACH_RULES), (
         _SAFETY_STOP_AFTER_OVERRUN,
-        Rule(NO_PLAN_SAFETY_STOP, State.MOVING, _no_plan_left, _safety_stop(NO_PLAN_SAFETY_STOP), State.STOPPING,
+        Rule(NO_PLAN_SAFETY_STOP, State.MOVING, _no_plan_left, _plan_lost(NO_PLAN_SAFETY_STOP), State.STOPPING,
              event="no plan left: safety stop"),
     )),
 }
