@@ -35,6 +35,11 @@ class SimOptions:
     noise_drive: float = 0.0  # m/s, of each measured driving velocity v_iW
     seed: int = 0
     substeps: int = 0  # integration substeps per period; 0: 1 when ideal, 10 with lag
+    # late steps, as a busy computer makes them (tests): every late_every-th command is held late_by s longer
+    # than the period before the next measurement (0: none); random ones with late_chance, late_by long each
+    late_every: int = 0
+    late_by: float = 0.0
+    late_chance: float = 0.0
 
     @property
     def ideal(self) -> bool:
@@ -66,6 +71,8 @@ class Simulator(Target):
         self._rng = np.random.default_rng(options.seed)
         self.substeps = options.substeps or (1 if options.ideal else 10)
         self.odometry = WheelOdometry(kinematics, self.pose) if options.noisy else None
+        self.commands = 0  # commands taken
+        self._late_rng = np.random.default_rng(options.seed + 1)
 
     def measure(self) -> Measurement:
         if self.odometry is None:
@@ -97,10 +104,19 @@ class Simulator(Target):
         return (np.clip(rate, lo_w, hi_w) if rate_out else rate,
                 np.clip(drive, lo_v, hi_v) if drive_out else drive)
 
+    def _held(self) -> float:
+        """How long the command now taken is held: the period, or longer for a late step."""
+        o = self.options
+        self.commands += 1
+        late = (o.late_every > 0 and self.commands % o.late_every == 0) or (
+            o.late_chance > 0 and self._late_rng.random() < o.late_chance)
+        return self.period + (o.late_by if late else 0.0)
+
     def command(self, cmd: WheelCommand) -> None:
         self._pending.append(cmd)
         rate_cmd, drive_cmd = self._clamp(self._pending.popleft())
-        h = self.period / self.substeps
+        held = self._held()
+        h = held / self.substeps
         o = self.options
         steer_gain = 1.0 - np.exp(-h / o.steer_lag) if o.steer_lag > 0 else 1.0
         drive_gain = 1.0 - np.exp(-h / o.drive_lag) if o.drive_lag > 0 else 1.0
@@ -113,4 +129,4 @@ class Simulator(Target):
             self.pose = integrate_pose(self.pose, twist, h)
             self.beta = self.beta + self.steer_rate * h
         self.slip = slip
-        self.t += self.period
+        self.t += held

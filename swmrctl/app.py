@@ -228,10 +228,7 @@ def track_command(opts: TrackOptions, *, sim: SimOptions, ros: RosOptions,
 
     if opts.target not in TARGETS:
         raise BadInput(f"unknown target '{opts.target}'; choose one of: {', '.join(TARGETS)}")
-    for field_name, flag in _SIM_FLAGS.items():
-        value = getattr(sim, field_name)
-        if not np.isfinite(value) or value < 0:
-            raise BadInput(f"{flag} must be a finite number >= 0, got {value}")
+    _check_sim_options(sim)
     ros = _checked_ros_options(opts.target, ros)
     mujoco = _checked_mujoco_options(opts.target, sim, mujoco)
     check_controller(opts.controller, opts.without)
@@ -282,6 +279,26 @@ def track_command(opts: TrackOptions, *, sim: SimOptions, ros: RosOptions,
         report = make_report([out], out=out / "report", progress=not opts.quiet)
         if not opts.quiet:
             print(f"report written to {report}")
+
+
+MAX_LATENCY = 1000  # control periods (13 s at 75 Hz): a latency the tracker could not start through
+MAX_SEED = 2**64 - 1  # the largest seed the command line takes (numpy takes any integer >= 0)
+MAX_PAYLOAD = 10_000.0  # kg on the base (the robot file's masses are at most 10 t too)
+
+
+def _check_sim_options(sim: SimOptions) -> None:
+    """BadInput for a simulator option out of its range (the command line's flag named)."""
+    for field_name, flag in _SIM_FLAGS.items():
+        value = getattr(sim, field_name)
+        if field_name == "latency_steps":
+            if not 0 <= value <= MAX_LATENCY:
+                shown = value if abs(value) < 10**12 else f"a number of {len(str(abs(value)))} digits"
+                raise BadInput(f"--latency must be a whole number of control periods in 0..{MAX_LATENCY}, got {shown}")
+        elif not np.isfinite(value) or value < 0:
+            raise BadInput(f"{flag} must be a finite number >= 0, got {value}")
+    if not 0 <= sim.seed <= MAX_SEED:
+        shown = sim.seed if abs(sim.seed) < 10**20 else f"a number of {len(str(abs(sim.seed)))} digits"
+        raise BadInput(f"--seed must be a whole number in 0..2^64-1, got {shown}")
 
 
 def _run_folder(opts: TrackOptions, scenario: Scenario) -> RunFolder:
@@ -357,6 +374,8 @@ def _checked_mujoco_options(target: str, sim: SimOptions, mujoco: MujocoOptions 
     for flag, value in [("--mujoco-torsion", given.torsion), ("--mujoco-payload", given.payload_mass)]:
         if not (np.isfinite(value) and value >= 0):
             raise BadInput(f"{flag} must be a finite number >= 0, got {value}")
+    if given.payload_mass > MAX_PAYLOAD:
+        raise BadInput(f"--mujoco-payload must be at most {MAX_PAYLOAD:g} kg, got {given.payload_mass:g}")
     if not all(np.isfinite(given.payload_offset)):
         raise BadInput(f"--mujoco-payload-offset must be three finite numbers, got {given.payload_offset}")
     return replace(given, latency_steps=sim.latency_steps, noise_position=sim.noise_position,

@@ -167,6 +167,12 @@ class RunFolder:
 
     def check(self) -> None:
         path, what = self.path, self.what
+        if any(ord(c) < 32 or ord(c) == 127 for c in str(path)):
+            raise BadInput(f"{what} has a control character (a newline?) in its name: give a folder name without one")
+        try:
+            path.exists()
+        except OSError as exc:  # a name longer than the file system takes (ENAMETOOLONG), ...
+            raise BadInput(f"{what} cannot be written: {exc.strerror or exc}") from None
         if path.exists() and not path.is_dir():
             raise BadInput(f"{what} is a file, not a folder: give a folder for the run")
         if path.is_dir() and any(path.iterdir()):

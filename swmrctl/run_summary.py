@@ -13,6 +13,8 @@ from .run_steps import FLIP_THRESHOLD
 from .tracker import Tracker
 
 END_WINDOW = 2.0  # s: the summary's end_of_run covers the reference's last seconds and what follows them
+LATE_FACTOR = 1.5  # a step that comes more than this many periods after the one before is late
+PERSISTENTLY_LATE = 0.05  # of the steps: more late ones than this, and the run says its steps miss the period
 
 
 def _percentile(values: np.ndarray, q) -> float:
@@ -38,6 +40,16 @@ def _end_of_run(steps, tracker: Tracker) -> dict:
         end["steer_velocity_max_abs"] = _largest(steps["steer_max"][last])
         end["drive_velocity_max_abs"] = _largest(steps["drive_max"][last])
     return end
+
+
+def _late_steps(steps, tracker: Tracker) -> dict:
+    """The steps that came more than LATE_FACTOR periods after the one before (the measurements' times): how many,
+    their fraction of the run, and whether that is persistent (more than PERSISTENTLY_LATE of the steps)."""
+    t = steps["t"]
+    count = int(np.sum(np.diff(t) > LATE_FACTOR * tracker.period)) if len(t) > 1 else 0
+    fraction = count / max(1, len(t) - 1)
+    return {"count": count, "fraction": fraction, "after_periods": LATE_FACTOR,
+            "persistent": fraction > PERSISTENTLY_LATE}
 
 
 def _errors(steps, moving: np.ndarray, suffix: str, final: np.ndarray) -> tuple[dict, dict]:
@@ -122,6 +134,7 @@ def summarize(log: RunLog, tracker: Tracker, meta: dict) -> dict:
             "solve_p99": _percentile(phases["solve_ms"], 99),
             "rest_p50": _percentile(step_ms[moving] - phases["stg_ms"] - phases["linearise_ms"] - phases["solve_ms"], 50),
         },
+        "late_steps": _late_steps(steps, tracker),
         "end_of_run": _end_of_run(steps, tracker),
         "timing": {"loop_wall_s": log.wall_s, "realtime_factor": duration / log.wall_s},
         "solver_failures": int(np.sum(steps["failures"])),

@@ -13,6 +13,16 @@ def _f(v, fmt="{:.4f}") -> str:
     return "-" if v is None else fmt.format(v)
 
 
+def _late_row(late: dict | None) -> list[tuple[str, str, str]]:
+    """The row of the steps that came late (none before summary.json had late_steps)."""
+    if late is None:
+        return []
+    note = f"> {late['after_periods']:g} periods apart"
+    if late["persistent"]:
+        note += ": persistently late, the computer does not keep the control period"
+    return [("late steps", f"{late['count']} ({100 * late['fraction']:.1f} %)", note)]
+
+
 def print_summary(summary: dict, out: Path, console: Console | None = None) -> None:
     console = console or Console()
     tr, fin, bd, sg, tm = (summary[k] for k in ("tracking", "final", "bounds", "singularity", "timing_ms"))
@@ -39,6 +49,7 @@ def print_summary(summary: dict, out: Path, console: Console | None = None) -> N
         ("max slip [m/s]", _f(summary["slip_max"], "{:.2e}"), ""),
         ("step p50 / p99 / max [ms]", f"{_f(tm['step_p50'], '{:.3f}')} / {_f(tm['step_p99'], '{:.3f}')} / "
          f"{_f(tm['step_max'], '{:.3f}')}", ""),
+        *_late_row(summary.get("late_steps")),
         ("solve p50 / p99 [ms]", f"{_f(tm['solve_p50'], '{:.3f}')} / {_f(tm['solve_p99'], '{:.3f}')}", ""),
     ]
     for cells in rows:

@@ -27,7 +27,11 @@ def parts():
 
 @pytest.fixture
 def tracker(parts):
-    return Tracker(*parts)
+    """The tracker, its stop rules deciding on the step they are asked at (they hold for rule_hold steps and
+    crawling for crawl_time besides in a run: test_late_steps)."""
+    tr = Tracker(*parts)
+    tr.ctl = tr.ctl.model_copy(update={"rule_hold": 1, "crawl_time": 0.0})
+    return tr
 
 
 def start_pose(tr):

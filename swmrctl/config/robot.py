@@ -31,6 +31,7 @@ RATE = Range(1.0, 1000.0, "Hz")
 GAIN = positive(100.0)  # kp, kd of Algorithm 1
 SPEED = positive(1.0, "m/s")  # the FSM's speed thresholds
 APPROACH_ATTEMPTS = (0, 10)  # each one a few seconds at rest and a short move
+RULE_HOLD = (1, 100)  # control steps a stop rule's condition holds before it fires
 HORIZON = (1, 100)  # N = 100 builds in about a minute; N = 1000 would exhaust gcc's memory
 STEP = Range(0.001, 1.0, "s")
 WEIGHT = Range(1e-6, 1e6)
@@ -115,6 +116,11 @@ class ControlConfig(Section):
     stop_margin: In(Range(0.0, 1.0, "m")) = 0.0005  # m: Moving ends once the predicted landing error has risen this far above its least
     stop_replan: In(positive(1.0, "m")) = 0.002  # m: Stopping plans K again once its predicted rest drifts this far from the plan
     overrun: In(DURATION) = 5.0  # s: Stopping is forced this long after the reference ends
+    # No terminal decision on one sample: a stop rule on a measured quantity (turns_back, at_rest_on_goal,
+    # nearest_rest, closest_after_end, crawling) fires once its condition has held for rule_hold consecutive
+    # steps, crawling for crawl_time s of measured time besides (a late step is not a slow joint).
+    rule_hold: Annotated[int, BeforeValidator(integer(*RULE_HOLD))] = 2
+    crawl_time: In(Range(0.0, 10.0, "s")) = 0.03
     noicr_gain: In(positive(100.0, "1/s")) = 3.0  # 1/s: proportional gain of NoICR steering regulation
     noicr_tolerance: In(Range(1e-6, 0.5, "rad")) = 1e-3  # rad: NoICR -> Ready when every wheel is this close to its target
     icr_tolerance: In(Range(1e-6, 0.5, "rad")) = 0.015  # rad: the wheels admit an ICR when each is this close (mod pi) to
@@ -165,6 +171,15 @@ class RobotConfig(Section):
     hardware: HardwareConfig | None = None  # only needed to drive the real robot
     mass: MassConfig = Field(default_factory=MassConfig)  # only used by the physics simulator
     _source: str = PrivateAttr("<dict>")
+
+    @field_validator("hardware", mode="before")
+    @classmethod
+    def _hardware_not_null(cls, value: Any) -> Any:
+        """`hardware: null` is refused as `control: null` is (leave the key out for none)."""
+        if value is None:
+            raise invalid("must be a mapping of keys, got None (leave `hardware` out on a robot driven by no ROS "
+                          "interface)")
+        return value
 
     @field_validator("wheels")
     @classmethod

@@ -259,10 +259,14 @@ def resolve(ref: str | Path, package: str, kind: str) -> Path:
     among the shipped files.
     """
     path = Path(ref)
-    if path.is_file() or path.parent != Path("."):
-        return path
-    shipped_file = _shipped_dir(package) / f"{path.name.removesuffix('.yaml')}.yaml"
-    if shipped_file.is_file():
-        return shipped_file
-    here = f"is a folder, not a {kind}" if path.is_dir() else "no such file"
+    try:
+        if path.is_file() or path.parent != Path("."):
+            return path
+        shipped_file = _shipped_dir(package) / f"{path.name.removesuffix('.yaml')}.yaml"
+        if shipped_file.is_file():
+            return shipped_file
+        folder = path.is_dir()
+    except OSError as err:  # a name longer than the file system takes (ENAMETOOLONG), ...
+        raise ConfigError(ref, f"cannot be read: {err.strerror or err}", kind=kind) from None
+    here = f"is a folder, not a {kind}" if folder else "no such file"
     raise ConfigError(ref, f"{here}, and none of that name is shipped ({', '.join(shipped(package))})", kind=kind)

@@ -21,6 +21,7 @@ class ReducedState:
         self.period = period
         self.v = 0.0
         self.omega = 0.0
+        self._last_u: tuple[float, float] | None = None  # (a, a_omega) the last integration applied
 
     def twist(self, beta_1: float) -> np.ndarray:
         """The body twist (v_x, v_y, omega) of the estimate, with wheel 1 steered at beta_1."""
@@ -30,10 +31,26 @@ class ReducedState:
         """u = (a, a_omega, omega_1) applied over one control period."""
         self.v += self.period * u[0]
         self.omega += self.period * u[1]
+        self._last_u = (float(u[0]), float(u[1]))
+
+    def catch_up(self, elapsed: float) -> None:
+        """The step after the last integration came `elapsed` s after it, not one period: the input was applied
+        that long (a late step is not a slow base). At most one period more is integrated (a stall's command
+        was held, not accelerated on)."""
+        if self._last_u is None or elapsed <= 0.0:  # (a clock that did not move on: nothing to catch up)
+            self._last_u = None
+            return
+        extra = min(elapsed, 2.0 * self.period) - self.period
+        if abs(extra) > 1e-9 * self.period:
+            a, a_omega = self._last_u
+            self.v += extra * a
+            self.omega += extra * a_omega
+        self._last_u = None
 
     def come_to_rest(self) -> None:
         """The base is at rest (the end of Stopping)."""
         self.v = self.omega = 0.0
+        self._last_u = None
 
     def curvature(self) -> float:
         """Curvature omega / v_1S of the current motion (0 for a straight line)."""

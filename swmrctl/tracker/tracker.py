@@ -34,7 +34,7 @@ from . import closed_loop, final_approach, fsm, open_loop
 from .fsm import StepInfo
 from .reduced_state import ReducedState
 from .rest import FAULT, RestRamp, command_fault, estimate_fault, measurement_fault
-from .stop_planner import StopDecision, StopPlanner
+from .stop_planner import CRAWLING, OVERRUN, StopDecision, StopPlanner
 
 class Tracker:
     # rad: Ready starts only when every wheel is this close (mod pi) to the reference's start configuration;
@@ -108,6 +108,8 @@ class Tracker:
         self._last_drive: np.ndarray | None = None  # the drive velocities last commanded, within the limits
         self._fault_events: list[str] = []  # for the ramp's next step
         self._ramp_twist: np.ndarray | None = None  # the body twist the ramp starts from
+        self._last_t: float | None = None  # the measurement's time at the last step
+        self._pending: tuple[str, float, int] | None = None  # (stop rule, since when, steps) not yet held long enough
 
     # ------------------------------------------------------------------ queries
     def reference_time(self, t: float) -> float:
@@ -154,7 +156,24 @@ class Tracker:
             twist = self.estimate.twist(meas.beta[0])
             step.stop, self.rest_error = self.planner.decide(tau, meas.pose, twist, step.prepared.turns_back,
                                                              self.rest_error)
+            step.stop = self._held(step.stop, meas.t)
         return step.stop
+
+    def _held(self, decision: StopDecision | None, t: float) -> StopDecision | None:
+        """The decision once its rule has said so at rule_hold consecutive steps (and crawling for crawl_time s of
+        measured time): no terminal decision on one sample. None meanwhile (Moving goes on). The overrun, a time,
+        fires at once."""
+        if decision is None or decision.rule == OVERRUN:
+            self._pending = None
+            return decision
+        if self._pending is None or self._pending[0] != decision.rule:
+            self._pending = (decision.rule, t, 0)
+        rule, since, steps = self._pending
+        self._pending = (rule, since, steps + 1)
+        held = steps + 1 >= self.ctl.rule_hold
+        if rule == CRAWLING:
+            held = held and t - since >= self.ctl.crawl_time - 1e-9
+        return decision if held else None
 
     def nmpc_result(self, step: fsm.Step):
         """The backend's solution at a Moving step (solved once per step, after the stop rules)."""
@@ -229,7 +248,10 @@ class Tracker:
         """One control step. The measurement, the estimate, the reference and the command are checked first and
         last: a fault (rest.py) ends the run with the wheels ramped down from their measured speeds."""
         if self.ramp is None:
-            why = measurement_fault(meas, self.n) or self._estimate_fault(meas.beta)
+            why = measurement_fault(meas, self.n)
+            if why is None:
+                self._clock(meas.t)
+                why = self._estimate_fault(meas.beta)
             if why is None:
                 cmd, info = fsm.run_step(self, fsm.Step(meas))
                 why = command_fault(cmd, info.u, info.ref_pose, self.robot.bounds)
@@ -241,6 +263,13 @@ class Tracker:
                     return cmd, info
             self.fail(why, meas)
         return self._ramp_step(meas)
+
+    def _clock(self, t: float) -> None:
+        """The time that really passed since the last step: the estimate catches up with a late step's input (the
+        summary counts the late steps: run_summary.LATE_FACTOR)."""
+        if self._last_t is not None:
+            self.estimate.catch_up(t - self._last_t)
+        self._last_t = t
 
     def _estimate_fault(self, beta: np.ndarray) -> str | None:
         if self.state is None:
