@@ -45,7 +45,7 @@ def _run(robot: str, trajectory: str, solver: str) -> dict:
     scenario = build_scenario(robot, trajectory, solver)
     build_s = time.perf_counter() - t0
     target = make_target("sim", scenario)
-    log, summary = execute(scenario, target, solver, "sim")
+    log, summary = execute(scenario, target, solver, "sim", keep_rows=True)  # every step's timing
     steps = log.steps
     moving = steps.mask(State.MOVING)
     parts = {name: steps[column][moving] for name, column in

@@ -17,10 +17,9 @@ import numpy as np
 
 from .errors import RunFailed
 from .interfaces import Bounds, Measurement, State, Target, WheelCommand
-from .run_steps import StepRecord
+from .run_steps import END_WINDOW, VIOLATION_TOLERANCE, StepRecord
 from .tracker import StepInfo, Tracker
 
-VIOLATION_TOLERANCE = 1e-6
 
 
 @dataclass
@@ -57,7 +56,7 @@ class RunLog:
     log_failure: str | None = None  # why log.csv holds fewer steps than were run (then the summary covers those)
 
     def __post_init__(self):
-        self.steps = StepRecord(self.period)
+        self.steps = StepRecord(self.period, keep=self.keep_rows)
 
     def __len__(self) -> int:
         return len(self.steps)
@@ -65,21 +64,23 @@ class RunLog:
     @property
     def violations(self) -> int:
         """Steps whose command the safety clamp had to change."""
-        return int(np.sum(self.steps["violated"]))
+        return int(self.steps.tally().sums["violated"])
 
-    def add(self, row: StepRow, violated: bool, failures: int = 0, fallbacks: int = 0) -> tuple[float, float]:
+    def add(self, row: StepRow, violated: bool, failures: int = 0, fallbacks: int = 0,
+            end_window: bool = False) -> tuple[float, float]:
         """Record one step: the command `violated` the limits, the tracker counted `failures` solver failures and
-        `fallbacks` fallback steps in it. Returns the step's (e_p, e_theta)."""
+        `fallbacks` fallback steps in it (`end_window`: it is in the summary's end-of-run window). Returns the step's
+        (e_p, e_theta)."""
         for e in row.info.events:
             self.events.append((row.t, e))
         if self.keep_rows:
             self.rows.append(row)
-        return self.steps.add(row, violated, failures, fallbacks)
+        return self.steps.add(row, violated, failures, fallbacks, end_window)
 
     def truncate(self, steps: int, why: str) -> None:
         """Keep the first `steps` steps only (those log.csv holds); `why` says so in the summary."""
         if steps < len(self):
-            last = self.steps.columns["t"][steps - 1] if steps else -math.inf
+            last = self.steps.last_t(steps) if steps else -math.inf
             self.steps.truncate(steps)
             del self.rows[steps:]
             self.events = [(t, e) for t, e in self.events if t <= last]
@@ -220,13 +221,16 @@ def _one_step(log: RunLog, last: _LastMeasured, tracker: Tracker, target: Target
     if np.all(np.isfinite(meas.beta)) and len(meas.beta) == tracker.n:
         last.beta = meas.beta
     failures, fallbacks = tracker.nmpc_failures, tracker.fallback_steps
+    rested = bool(tracker.rests)  # (before the step: the step that comes to rest first is in the end window)
     t0 = time.perf_counter()
     raw, info = tracker.step(meas)
     cmd, violated = clamp_command(raw, info.u, tracker.robot.bounds)
     t1 = time.perf_counter()
     target.command(cmd)
     row = StepRow(meas.t, info, cmd, raw, (t1 - t0) * 1e3, getattr(target, "slip", float("nan")), truth)
-    errors = log.add(row, violated, tracker.nmpc_failures - failures, tracker.fallback_steps - fallbacks)
+    ends = tracker.t_start is not None and meas.t >= tracker.t_start + tracker.ref.duration - END_WINDOW
+    errors = log.add(row, violated, tracker.nmpc_failures - failures, tracker.fallback_steps - fallbacks,
+                     ends and not rested)
     if sink is not None:
         sink.write(row, *errors)
     if on_step is not None:

@@ -3,62 +3,52 @@ tracked the trajectory, and if not, why (the command line exits 1 then)."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .interfaces import State
 from .kinematics import pose_errors
 from .log_schema import FINAL_TRUE, LIMIT_KEYS, MOVING_ENDED_BY, TRACKING_TRUE
-from .run import VIOLATION_TOLERANCE, RunLog
-from .run_steps import FLIP_THRESHOLD
+from .run import RunLog
+from .run_steps import END_WINDOW, FLIP_THRESHOLD, LATE_FACTOR
 from .tracker import Tracker
 
-END_WINDOW = 2.0  # s: the summary's end_of_run covers the reference's last seconds and what follows them
-LATE_FACTOR = 1.5  # a step that comes more than this many periods after the one before is late
 PERSISTENTLY_LATE = 0.05  # of the steps: more late ones than this, and the run says its steps miss the period
 
 
-def _percentile(values: np.ndarray, q) -> float:
-    values = values[np.isfinite(values)]
-    return float(np.percentile(values, q)) if len(values) else float("nan")
+def _finite_or_nan(value: float) -> float:
+    return value if math.isfinite(value) else float("nan")
 
 
-def _largest(values: np.ndarray) -> float:
-    return float(np.max(values)) if len(values) else float("nan")
-
-
-def _end_of_run(steps, tracker: Tracker) -> dict:
+def _end_of_run(tally, tracker: Tracker) -> dict:
     """The largest commands from END_WINDOW before the reference's end to the first rest (what paper Fig. 7 shows
     grow when Stopping is removed; a final approach's steering at rest is not the end of tracking): null when
     the reference never started."""
     end = {"window_s": END_WINDOW, "steer_velocity_max_abs": None, "drive_velocity_max_abs": None}
-    if tracker.t_start is None:
-        return end
-    last = steps["t"] >= tracker.t_start + tracker.ref.duration - END_WINDOW
-    if tracker.rests:
-        last &= steps["t"] <= tracker.rests[0][0]
-    if np.any(last):
-        end["steer_velocity_max_abs"] = _largest(steps["steer_max"][last])
-        end["drive_velocity_max_abs"] = _largest(steps["drive_max"][last])
+    if tracker.t_start is not None and tally.end_maxes is not None:
+        end["steer_velocity_max_abs"] = tally.end_maxes["steer_max"]
+        end["drive_velocity_max_abs"] = tally.end_maxes["drive_max"]
     return end
 
 
-def _late_steps(steps, tracker: Tracker) -> dict:
+def _late_steps(tally) -> dict:
     """The steps that came more than LATE_FACTOR periods after the one before (the measurements' times): how many,
     their fraction of the run, and whether that is persistent (more than PERSISTENTLY_LATE of the steps)."""
-    t = steps["t"]
-    count = int(np.sum(np.diff(t) > LATE_FACTOR * tracker.period)) if len(t) > 1 else 0
-    fraction = count / max(1, len(t) - 1)
-    return {"count": count, "fraction": fraction, "after_periods": LATE_FACTOR,
+    fraction = tally.late / max(1, tally.count - 1)
+    return {"count": tally.late, "fraction": fraction, "after_periods": LATE_FACTOR,
             "persistent": fraction > PERSISTENTLY_LATE}
 
 
-def _errors(steps, moving: np.ndarray, suffix: str, final: np.ndarray) -> tuple[dict, dict]:
+def _errors(tally, suffix: str, final: np.ndarray) -> tuple[dict, dict]:
     """Table II's errors of the pose (`suffix` "": the one fed to the controller, "_true": the true one) over the
     Moving steps against the reference, and of the last step's against `final`."""
-    e_p, e_th = steps["e_p" + suffix][moving], steps["e_theta" + suffix][moving]
-    mean = lambda v: float(np.mean(v)) if len(v) else float("nan")  # noqa: E731
-    tracking = {"e_p_avg": mean(e_p), "e_p_max": _largest(e_p), "e_theta_avg": mean(e_th), "e_theta_max": _largest(e_th)}
-    last = np.array([steps[name + suffix][-1] for name in ("x", "y", "theta")])
+    n = tally.moving
+    mean = lambda name: tally.error_sums[name + suffix] / n if n else float("nan")  # noqa: E731
+    largest = lambda name: tally.error_maxes[name + suffix] if n else float("nan")  # noqa: E731
+    tracking = {"e_p_avg": mean("e_p"), "e_p_max": largest("e_p"), "e_theta_avg": mean("e_theta"),
+                "e_theta_max": largest("e_theta")}
+    last = np.array([tally.last_value(name + suffix) for name in ("x", "y", "theta")])
     e_p_final, e_th_final = pose_errors(last, final)
     return tracking, {"e_p": e_p_final, "e_theta": e_th_final}
 
@@ -72,41 +62,29 @@ def _first_rest(tracker: Tracker, final: np.ndarray) -> dict | None:
     return {"e_p": e_p, "e_theta": e_theta}
 
 
-def _fsm_states(steps) -> list[str]:
-    states: list[str] = []
-    for state in steps.states():
-        if not states or states[-1] != state.value:
-            states.append(state.value)
-    return states
-
-
 def summarize(log: RunLog, tracker: Tracker, meta: dict) -> dict:
     """The summary of the steps in `log`, with its `result` (of a run that failed before its first step: the
     names, the counters and the result only)."""
-    steps = log.steps
-    if not len(steps):
+    if not len(log.steps):
         summary = {**meta, "rate_hz": tracker.robot.control.rate_hz, "steps": 0, "fsm_states": [],
                    MOVING_ENDED_BY: None, "fault": None, "events": [], **log.counters}
         summary["result"] = result(summary, tracker, log)
         return summary
-    moving = steps.mask(State.MOVING)
+    tally = log.steps.tally()
     final = tracker.ref.final_pose()
     bounds = tracker.robot.bounds
-    tracking, final_error = _errors(steps, moving, "", final)
+    tracking, final_error = _errors(tally, "", final)
     truth = {}
-    if np.isfinite(steps["x_true"][-1]):
-        truth[TRACKING_TRUE], truth[FINAL_TRUE] = _errors(steps, moving, "_true", final)
-    t = steps["t"]
-    duration = float(t[-1] - t[0] + tracker.period)
-    step_ms = steps["step_ms"]
-    phases = {name: steps[name][moving] for name in ("stg_ms", "linearise_ms", "solve_ms")}
-    slip = steps["slip"]
+    if math.isfinite(tally.last_value("x_true")):
+        truth[TRACKING_TRUE], truth[FINAL_TRUE] = _errors(tally, "_true", final)
+    duration = float(tally.t_last - tally.t_first + tracker.period)
+    phases = tally.phase_ms
     summary = {
         **meta,
         "rate_hz": tracker.robot.control.rate_hz,
-        "steps": len(steps),
+        "steps": tally.count,
         "duration_s": duration,
-        "fsm_states": _fsm_states(steps),
+        "fsm_states": [state.value for state in tally.states],
         MOVING_ENDED_BY: tracker.moving_ended_by,
         "fault": tracker.fault,
         "tracking": tracking,
@@ -115,32 +93,32 @@ def summarize(log: RunLog, tracker: Tracker, meta: dict) -> dict:
         "first_rest": _first_rest(tracker, final),
         **truth,
         "bounds": {
-            "drive_velocity_max_abs": _largest(steps["drive_max"]),
-            "steer_velocity_max_abs": _largest(steps["steer_max"]),
-            "drive_acceleration_max_abs": _largest(steps["accel"]),
-            "violations": log.violations,
+            "drive_velocity_max_abs": _finite_or_nan(tally.maxes["drive_max"]),
+            "steer_velocity_max_abs": _finite_or_nan(tally.maxes["steer_max"]),
+            "drive_acceleration_max_abs": _finite_or_nan(tally.maxes["accel"]),
+            "violations": int(tally.sums["violated"]),
         },
         "singularity": {
-            "min_joint_speed": float(np.min(steps["joint_speed"][moving])) if np.any(moving) else float("nan"),
-            "steering_flips": int(np.sum(steps["flips"])),
+            "min_joint_speed": tally.joint_speed if tally.moving else float("nan"),
+            "steering_flips": int(tally.sums["flips"]),
         },
         "timing_ms": {
-            "step_p50": _percentile(step_ms, 50),
-            "step_p99": _percentile(step_ms, 99),
-            "step_max": _largest(step_ms),
-            "stg_p50": _percentile(phases["stg_ms"], 50),
-            "linearise_p50": _percentile(phases["linearise_ms"], 50),
-            "solve_p50": _percentile(phases["solve_ms"], 50),
-            "solve_p99": _percentile(phases["solve_ms"], 99),
-            "rest_p50": _percentile(step_ms[moving] - phases["stg_ms"] - phases["linearise_ms"] - phases["solve_ms"], 50),
+            "step_p50": tally.step_ms.percentile(50),
+            "step_p99": tally.step_ms.percentile(99),
+            "step_max": _finite_or_nan(tally.maxes_step_ms),
+            "stg_p50": phases["stg_ms"].percentile(50),
+            "linearise_p50": phases["linearise_ms"].percentile(50),
+            "solve_p50": phases["solve_ms"].percentile(50),
+            "solve_p99": phases["solve_ms"].percentile(99),
+            "rest_p50": tally.rest_ms.percentile(50),
         },
-        "late_steps": _late_steps(steps, tracker),
-        "end_of_run": _end_of_run(steps, tracker),
+        "late_steps": _late_steps(tally),
+        "end_of_run": _end_of_run(tally, tracker),
         "timing": {"loop_wall_s": log.wall_s, "realtime_factor": duration / log.wall_s},
-        "solver_failures": int(np.sum(steps["failures"])),
-        "fallback_steps": int(np.sum(steps["fallbacks"])),
-        "slack_steps": int(np.sum(steps["slack"][moving] > VIOLATION_TOLERANCE)),
-        "slip_max": _largest(slip[np.isfinite(slip)]),
+        "solver_failures": int(tally.sums["failures"]),
+        "fallback_steps": int(tally.sums["fallbacks"]),
+        "slack_steps": int(tally.slack_steps),
+        "slip_max": _finite_or_nan(tally.slip),
         "geometry": {
             "wheels": tracker.kinematics.positions.tolist(),
             "caster_offset": tracker.kinematics.d,

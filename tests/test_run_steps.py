@@ -1,0 +1,61 @@
+"""Issue 25, point 7: what a run keeps of its steps for the summary is bounded (a tally, reservoirs, the last WINDOW
+steps), and its summary is the one the whole columns give."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from swmrctl import run_steps
+from swmrctl.run_steps import Reservoir
+
+
+def test_a_reservoir_keeps_every_value_up_to_its_size_then_a_uniform_sample():
+    r = Reservoir(size=1000)
+    for v in range(1000):
+        r.add(float(v))
+    r.add(math.nan)
+    assert r.percentile(50) == np.percentile(np.arange(1000.0), 50) and r.seen == 1000
+    for v in range(1000, 100_000):
+        r.add(float(v))
+    assert len(r.values) == 1000 and r.seen == 100_000
+    assert r.percentile(50) == pytest.approx(50_000, rel=0.1) and r.percentile(99) == pytest.approx(99_000, rel=0.02)
+
+
+def test_the_summary_of_a_bounded_record_is_that_of_the_whole_columns(monkeypatch):
+    """A run longer than the window (shrunk to 64 steps): every number of the summary that the old record made of
+    its whole columns (kept here with keep_rows) comes out the same."""
+    from conftest import run_in_sim
+
+    monkeypatch.setattr(run_steps, "WINDOW", 64)
+    _, log, summary = run_in_sim("mpo700", "quick-slalom")
+    steps = log.steps
+    moving = steps.mask(run_steps.State.MOVING)
+    assert len(steps) > 64 and len(steps._window) == 64
+    assert summary["steps"] == len(steps["t"])
+    assert summary["tracking"]["e_p_avg"] == pytest.approx(np.mean(steps["e_p"][moving]), rel=1e-12)
+    assert summary["tracking"]["e_theta_max"] == np.max(steps["e_theta"][moving])
+    assert summary["bounds"]["drive_velocity_max_abs"] == np.max(steps["drive_max"])
+    assert summary["bounds"]["steer_velocity_max_abs"] == np.max(steps["steer_max"])
+    assert summary["singularity"]["min_joint_speed"] == np.min(steps["joint_speed"][moving])
+    assert summary["timing_ms"]["step_p99"] == pytest.approx(np.percentile(steps["step_ms"], 99), rel=1e-12)
+    assert summary["timing_ms"]["solve_p50"] == pytest.approx(np.percentile(steps["solve_ms"][moving], 50), rel=1e-12)
+    assert summary["fsm_states"][0] == steps.states()[0].value and summary["fsm_states"][-1] == "Ready"
+    assert summary["duration_s"] == pytest.approx(steps["t"][-1] - steps["t"][0] + 1 / 75)
+    # the end-of-run window: from END_WINDOW before the reference's end to the first rest
+    end = summary["end_of_run"]["steer_velocity_max_abs"]
+    assert end is not None and end <= summary["bounds"]["steer_velocity_max_abs"]
+
+
+def test_a_truncated_record_keeps_its_first_steps(monkeypatch):
+    from conftest import run_in_sim
+
+    monkeypatch.setattr(run_steps, "WINDOW", 64)
+    _, log, summary = run_in_sim("duo2", "line")
+    keep = len(log) - 30
+    t_last = log.steps["t"][keep - 1]
+    log.truncate(keep, "a full disk")
+    tally = log.steps.tally()
+    assert tally.count == keep and tally.t_last == t_last and len(log.steps["t"]) == keep
