@@ -21,6 +21,7 @@ _HERMITE = np.array([
     [0, 0, 0, 10, -15, 6],
 ], dtype=float)
 _POWERS = np.arange(6)
+BUILD_CHUNK = 4096  # intervals tabulated at a time (41 s of reference at the 10 ms step)
 
 
 class TabulatedReference:
@@ -41,13 +42,18 @@ class TabulatedReference:
         segments = max(1, int(np.ceil(self.duration / step)))
         self.h = self.duration / segments
         t = np.linspace(0.0, self.duration, segments + 1)
-        z, zd, zdd = reference.sample(t)
         h = self.h
-        # per interval k: the six Hermite control values (6, 3), turned into polynomial coefficients
-        control = np.stack([z[:-1], h * zd[:-1], h * h * zdd[:-1], h * h * zdd[1:], h * zd[1:], z[1:]], axis=1)
-        self._coef = np.einsum("bp,kbd->kpd", _HERMITE, control)  # (segments, 6 powers, 3)
+        self._coef = np.empty((segments, 6, 3))  # (segments, 6 powers, 3)
+        for first in range(0, segments, BUILD_CHUNK):  # in chunks: an hour's reference sampled at once took 150 MB
+            last = min(first + BUILD_CHUNK, segments)
+            z, zd, zdd = reference.sample(t[first:last + 1])
+            # per interval k: the six Hermite control values (6, 3), turned into polynomial coefficients
+            control = np.stack([z[:-1], h * zd[:-1], h * h * zdd[:-1], h * h * zdd[1:], h * zd[1:], z[1:]], axis=1)
+            self._coef[first:last] = np.einsum("bp,kbd->kpd", _HERMITE, control)
+            if first == 0:
+                self._start = z[0].copy()
+        self._final = z[-1].copy()
         self._segments = segments
-        self._start, self._final = z[0].copy(), z[-1].copy()
         self._direction = reference.start_direction()
         # rows of d^j/dt^j x^p at x (times h^j), as multipliers of x^(p - j)
         self._scale = np.array([[1.0] * 6, [float(p) for p in range(6)], [float(p * (p - 1)) for p in range(6)]])

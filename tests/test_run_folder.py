@@ -120,11 +120,11 @@ def test_isolated_solver_failures_do_not_fail_a_tracked_run():
 
 def test_the_goal_tolerances_are_robot_file_keys(tmp_path):
     robot = write_file(tmp_path, "strict.yaml", shipped_text("robot", "duo2").replace(
-        "control:", "control:\n  goal_distance: 0.000001", 1))
+        "control:", "control:\n  goal_distance: 0.0000001", 1))
     out = tmp_path / "run"
     summary = assert_failed_with_folder(track("--robot", str(robot), "--trajectory", "line", "--out", str(out)), out,
-                                        "(more than control.goal_distance 1e-06 m)")
-    assert 1e-6 < summary["final"]["e_p"] < 0.002  # the shipped line ends 0.013 mm off
+                                        "(more than control.goal_distance 1e-07 m)")
+    assert 1e-7 < summary["final"]["e_p"] < 0.002  # the shipped line ends 0.9 micrometres off
     bad = write_file(tmp_path, "bad.yaml", shipped_text("robot", "duo2").replace("control:", "control:\n  goal_angle: 0", 1))
     result = track("--robot", str(bad), "--trajectory", "line", "--out", str(tmp_path / "never"))
     assert result.exit_code == 2 and "control.goal_angle" in result.output and "(0, 3.14159] rad" in result.output
@@ -460,5 +460,6 @@ def test_a_straight_run_logs_no_icr_and_warns_of_nothing(tmp_path):
         result = invoke("track", "--quiet", "--trajectory", str(trajectory), "--out", str(out))
     assert result.exit_code == 0, result.output
     states, columns = read_log(out / "log.csv", 4)
-    starting = states == "Starting"
+    # the run's Starting (a final approach's, a rotation when the base stops short, has a finite ICR)
+    starting = (states == "Starting") & (np.cumsum(states == "Moving") == 0)
     assert starting.any() and np.isnan(columns["icr_x"][starting]).all() and np.isnan(columns["icr_y"][starting]).all()
