@@ -59,3 +59,28 @@ def test_a_truncated_record_keeps_its_first_steps(monkeypatch):
     log.truncate(keep, "a full disk")
     tally = log.steps.tally()
     assert tally.count == keep and tally.t_last == t_last and len(log.steps["t"]) == keep
+
+
+def test_an_hours_reference_is_tabulated_in_bounded_memory_and_stays_exact(tmp_path):
+    """The reference table has at most MAX_SEGMENTS intervals (an hour's: 52 MB at the 10 ms step, now 9.4 MB), and
+    at the coarser step (55 ms) an hour of a repeated circle still matches the analytic reference to 1e-9 m (rad),
+    2.2e-8 m near the profile's C2 joints (velocity 1.8e-6 m/s, acceleration 4.2e-4 m/s^2 there)."""
+    from conftest import write_file
+
+    from swmrctl.config import load_trajectory
+    from swmrctl.reference_table import MAX_SEGMENTS, TabulatedReference
+    from swmrctl.trajectory import build_reference
+
+    path = write_file(tmp_path, "hour.yaml", "name: hour\npath: {type: circle, center: [0.0, 1.0], radius: 1.0, "
+                      "start_angle_deg: -90, turns: 122.4}\norientation: {mode: tangent}\n"
+                      "timing: {duration: 3600, profile: smooth, ramp: 3.0}\n")
+    exact = build_reference(load_trajectory(str(path)))
+    table = TabulatedReference(exact)
+    assert table._coef.nbytes <= MAX_SEGMENTS * 18 * 8 and table.h == pytest.approx(3600 / MAX_SEGMENTS)
+    t = np.concatenate([np.linspace(0.0, 3600.0, 2001), np.random.default_rng(0).uniform(0, 3600, 2000)])
+    for got, want, tol in zip(table.sample(t), exact.sample(t), (1e-9, 1e-8, 1e-7)):
+        np.testing.assert_allclose(got, want, rtol=0, atol=tol)
+    # at the smooth profile's C2 joints (3 s from either end, not on the coarser grid): O(h^3 jerk)
+    t = np.concatenate([np.linspace(2.8, 3.2, 2001), np.linspace(3596.8, 3597.2, 2001)])
+    for got, want, tol in zip(table.sample(t), exact.sample(t), (3e-8, 3e-6, 1e-3)):
+        np.testing.assert_allclose(got, want, rtol=0, atol=tol)
