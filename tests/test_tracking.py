@@ -289,7 +289,9 @@ def test_a_stop_at_speed_keeps_the_drive_acceleration_bound(tmp_path):
                              "turns": 0.25},
                     "timing": {"duration": 5.0, "profile": "smooth", "ramp": 2.0}}
     _, _, summary = run_in_sim("mpo700", str(write_yaml(tmp_path, "quarter-turn.yaml", quarter_turn)))
-    assert summary["moving_ended_by"] == "nearest_rest"
+    # (with the rule hold of issue 25 nearest_rest no longer fires at 0.53 m/s: the run goes on and ends by
+    # turns_back at 0.13 m/s, 5 micrometres off; stopping_gain's bound at speed: test_stop_planner)
+    assert summary["moving_ended_by"] in ("nearest_rest", "turns_back")
     assert summary["bounds"]["violations"] == 0
     assert summary["bounds"]["drive_acceleration_max_abs"] <= summary["limits"]["drive_acceleration"][1]
     assert summary["final"]["e_p"] < 0.01 and summary["final"]["e_theta"] < 0.02
