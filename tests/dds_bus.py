@@ -73,6 +73,8 @@ def run_baseline(bus, controller: str, trajectory: Path) -> dict:
     assert status == (0 if summary["result"]["ok"] else 1), bus.output("track")
     assert summary["target"] == bus.target and summary["controller"] == controller
     moving = ["Moving"] if controller == "kinematic" else ["Starting", "Moving", "Stopping"]
+    if controller == "kinematic" and summary["fault"]:  # stopped by a command beyond 3 times a limit (issue 25)
+        moving = ["Moving", "Stopping"]
     assert summary["fsm_states"] == with_approaches(["Ready", "NoICR", "Ready", *moving, "Ready"], summary)
     return summary
 
@@ -89,7 +91,8 @@ def target_tests(trajectory: Callable[[Path], Path]) -> tuple[Callable, Callable
     def each_baseline(bus, controller):
         """--controller on the target: the same run folder, the wheels steered into the start configuration first."""
         summary = run_baseline(bus, controller, trajectory(bus.tmp))
-        assert summary["tracking"]["e_p_max"] < 0.05 and summary["final"]["e_p"] < 0.02
+        if not summary["fault"]:
+            assert summary["tracking"]["e_p_max"] < 0.05 and summary["final"]["e_p"] < 0.02
         assert_baseline_result(summary)
 
     @pytest.mark.skipif(not ROS_PYTHON.exists(), reason=NO_ROS)
@@ -107,6 +110,10 @@ def assert_baseline_result(summary) -> None:
     if summary["controller"] == "dfl":
         assert reasons == [], reasons
     else:
+        if summary["fault"]:  # it asked a wheel for more than 3 times a limit: a fault, not clamped (issue 25)
+            assert "more than 3 times its limit" in summary["fault"], summary["fault"]
+            assert summary["bounds"]["violations"] == 0 and reasons[0].startswith("a fault: "), reasons
+            return
         assert summary["bounds"]["violations"] > 0 and reasons, reasons
         assert all("beyond the wheel limits" in why or "steering flip" in why for why in reasons), reasons
 
