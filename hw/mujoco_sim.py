@@ -30,12 +30,13 @@ from swmrctl.estimation import WheelOdometry
 from swmrctl.interfaces import Measurement, Target, TargetOptionError, TargetUnavailable, WheelCommand, install_hint
 from swmrctl.kinematics import WheelKinematics
 
-from .sim import check_non_negative
+from .sim import check_latency_and_seed, check_non_negative
 
 from .mjcf import Physics, build_mjcf, start_qpos
 
 STEERING_MODES = ("rate", "position")
 POSE_SOURCES = ("odometry", "true")
+MAX_PAYLOAD = 10_000.0  # kg on the base (the robot file's masses are at most 10 t too)
 SETTLE_TIME = 0.2  # s of physics at rest before the run, for the wheels to settle into the floor
 
 
@@ -59,6 +60,7 @@ class MujocoOptions:
 
     def checked(self) -> MujocoOptions:
         """These options, or TargetOptionError naming the field out of range."""
+        check_latency_and_seed(self)
         if self.steering not in STEERING_MODES:
             raise TargetOptionError("steering", f"must be one of {', '.join(STEERING_MODES)}, got '{self.steering}'")
         if self.pose not in POSE_SOURCES:
@@ -67,6 +69,8 @@ class MujocoOptions:
             raise TargetOptionError("friction", f"must be a finite number > 0, got {self.friction}")
         check_non_negative(self, ("torsion", "payload_mass", "noise_position", "noise_heading", "noise_steering",
                                   "noise_drive", "latency_steps"))
+        if self.payload_mass > MAX_PAYLOAD:
+            raise TargetOptionError("payload_mass", f"must be at most {MAX_PAYLOAD:g} kg, got {self.payload_mass:g}")
         if not all(np.isfinite(self.payload_offset)):
             raise TargetOptionError("payload_offset", f"must be three finite numbers, got {self.payload_offset}")
         return self

@@ -35,9 +35,16 @@ class SimOptions:
     noise_drive: float = 0.0  # m/s, of each measured driving velocity v_iW
     seed: int = 0
     substeps: int = 0  # integration substeps per period; 0: 1 when ideal, 10 with lag
+    # late steps, as a busy computer makes them (tests): every late_every-th command is held late_by s longer
+    # than the period before the next measurement (0: none); random ones with late_chance, late_by long each
+    late_every: int = 0
+    late_by: float = 0.0
+    late_chance: float = 0.0
 
     def checked(self) -> SimOptions:
-        """These options, or TargetOptionError for a lag, latency or noise that is not a finite number >= 0."""
+        """These options, or TargetOptionError for a lag, latency or noise that is not a finite number >= 0, a
+        latency beyond MAX_LATENCY or a seed outside 0..MAX_SEED."""
+        check_latency_and_seed(self)
         check_non_negative(self, ("steer_lag", "drive_lag", "noise_position", "noise_heading", "noise_steering",
                                   "noise_drive", "latency_steps"))
         return self
@@ -49,6 +56,24 @@ class SimOptions:
     @property
     def noisy(self) -> bool:
         return any((self.noise_position, self.noise_heading, self.noise_steering, self.noise_drive))
+
+
+MAX_LATENCY = 1000  # control periods (13 s at 75 Hz): a latency the tracker could not start through
+MAX_SEED = 2**64 - 1  # the largest seed the command line takes (numpy takes any integer >= 0)
+
+
+def _shown(value: int, digits: int) -> str:
+    return f"got {value}" if abs(value) < 10**digits else f"got a number of {len(str(abs(value)))} digits"
+
+
+def check_latency_and_seed(options) -> None:
+    """TargetOptionError for a latency outside 0..MAX_LATENCY periods or a seed outside 0..MAX_SEED (a simulator's
+    options: `latency_steps`, `seed`); checked before anything else, as a 400-digit number is no float."""
+    if not 0 <= options.latency_steps <= MAX_LATENCY:
+        raise TargetOptionError("latency_steps", f"must be a whole number of control periods in 0..{MAX_LATENCY}, "
+                                f"{_shown(options.latency_steps, 12)}")
+    if not 0 <= options.seed <= MAX_SEED:
+        raise TargetOptionError("seed", f"must be a whole number in 0..2^64-1, {_shown(options.seed, 20)}")
 
 
 def check_non_negative(options, names) -> None:
@@ -80,6 +105,8 @@ class Simulator(Target):
         self._rng = np.random.default_rng(options.seed)
         self.substeps = options.substeps or (1 if options.ideal else 10)
         self.odometry = WheelOdometry(kinematics, self.pose) if options.noisy else None
+        self.commands = 0  # commands taken
+        self._late_rng = np.random.default_rng(options.seed + 1)
 
     @classmethod
     def for_run(cls, robot, pose, beta, options: SimOptions) -> Simulator:
@@ -88,7 +115,7 @@ class Simulator(Target):
 
     def measure(self) -> Measurement:
         if self.odometry is None:
-            return Measurement(self.t, self.pose.copy(), self.beta.copy())
+            return Measurement(self.t, self.pose.copy(), self.beta.copy(), drive=self.drive_velocity.copy())
         o, rng = self.options, self._rng
         n = self.kinematics.n
         steer_angle = self.beta + (rng.normal(0.0, o.noise_steering, n) if o.noise_steering else 0.0)
@@ -116,10 +143,19 @@ class Simulator(Target):
         return (np.clip(rate, lo_w, hi_w) if rate_out else rate,
                 np.clip(drive, lo_v, hi_v) if drive_out else drive)
 
+    def _held(self) -> float:
+        """How long the command now taken is held: the period, or longer for a late step."""
+        o = self.options
+        self.commands += 1
+        late = (o.late_every > 0 and self.commands % o.late_every == 0) or (
+            o.late_chance > 0 and self._late_rng.random() < o.late_chance)
+        return self.period + (o.late_by if late else 0.0)
+
     def command(self, cmd: WheelCommand) -> None:
         self._pending.append(cmd)
         rate_cmd, drive_cmd = self._clamp(self._pending.popleft())
-        h = self.period / self.substeps
+        held = self._held()
+        h = held / self.substeps
         o = self.options
         steer_gain = 1.0 - np.exp(-h / o.steer_lag) if o.steer_lag > 0 else 1.0
         drive_gain = 1.0 - np.exp(-h / o.drive_lag) if o.drive_lag > 0 else 1.0
@@ -132,4 +168,4 @@ class Simulator(Target):
             self.pose = integrate_pose(self.pose, twist, h)
             self.beta = self.beta + self.steer_rate * h
         self.slip = slip
-        self.t += self.period
+        self.t += held

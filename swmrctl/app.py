@@ -119,7 +119,6 @@ def execute(scenario: Scenario, target: Target, solver: str, target_name: str, p
     saying whether the run tracked the trajectory. Raises LoopFailed (the robot brought to rest), with the log
     and the summary of the steps so far. keep_rows: keep every step's objects in log.rows. options: the
     command's options, for the summary's `provenance` (swmrctl.provenance)."""
-    from .log_schema import deadline_misses
     from .provenance import provenance
     from .run import LoopFailed, run_loop
     from .run_summary import summarize
@@ -148,8 +147,6 @@ def execute(scenario: Scenario, target: Target, solver: str, target_name: str, p
     if used not in (solver, "none"):
         meta["solver_requested"] = solver
     summary = summarize(log, tr, meta)
-    if "timing" in summary:  # steps longer than the control period (log_schema.deadline_misses)
-        summary["timing"]["deadline_misses"] = deadline_misses(log.steps["step_ms"], tr.period)
     summary["provenance"] = provenance(options, target, scenario.controller.backend.name, started)
     physics = target.physics_summary()
     if physics is not None and len(log):  # a physics simulator: how much faster than real time

@@ -16,11 +16,10 @@ from typing import Callable, Protocol
 import numpy as np
 
 from .errors import RunFailed
-from .interfaces import Bounds, State, Target, WheelCommand
-from .run_steps import StepRecord
+from .interfaces import Bounds, Measurement, State, Target, WheelCommand
+from .run_steps import END_WINDOW, VIOLATION_TOLERANCE, StepRecord
 from .tracker import StepInfo, Tracker
 
-VIOLATION_TOLERANCE = 1e-6
 
 
 @dataclass
@@ -57,7 +56,7 @@ class RunLog:
     log_failure: str | None = None  # why log.csv holds fewer steps than were run (then the summary covers those)
 
     def __post_init__(self):
-        self.steps = StepRecord(self.period)
+        self.steps = StepRecord(self.period, keep=self.keep_rows)
 
     def __len__(self) -> int:
         return len(self.steps)
@@ -65,21 +64,23 @@ class RunLog:
     @property
     def violations(self) -> int:
         """Steps whose command the safety clamp had to change."""
-        return int(np.sum(self.steps["violated"]))
+        return int(self.steps.tally().sums["violated"])
 
-    def add(self, row: StepRow, violated: bool, failures: int = 0, fallbacks: int = 0) -> tuple[float, float]:
+    def add(self, row: StepRow, violated: bool, failures: int = 0, fallbacks: int = 0,
+            end_window: bool = False) -> tuple[float, float]:
         """Record one step: the command `violated` the limits, the tracker counted `failures` solver failures and
-        `fallbacks` fallback steps in it. Returns the step's (e_p, e_theta)."""
+        `fallbacks` fallback steps in it (`end_window`: it is in the summary's end-of-run window). Returns the step's
+        (e_p, e_theta)."""
         for e in row.info.events:
             self.events.append((row.t, e))
         if self.keep_rows:
             self.rows.append(row)
-        return self.steps.add(row, violated, failures, fallbacks)
+        return self.steps.add(row, violated, failures, fallbacks, end_window)
 
     def truncate(self, steps: int, why: str) -> None:
         """Keep the first `steps` steps only (those log.csv holds); `why` says so in the summary."""
         if steps < len(self):
-            last = self.steps.columns["t"][steps - 1] if steps else -math.inf
+            last = self.steps.last_t(steps) if steps else -math.inf
             self.steps.truncate(steps)
             del self.rows[steps:]
             self.events = [(t, e) for t, e in self.events if t <= last]
@@ -165,10 +166,10 @@ def run_loop(
             log.wall_s = time.perf_counter() - loop_start
             return log
         except BaseException as exc:
-            if last.beta is not None:
-                target.bring_to_rest(last.beta)
-            log.wall_s = time.perf_counter() - loop_start
             log.failure = _failure_message(exc)
+            if last.meas is not None:
+                _rest_after_failure(log, last, tracker, target, realtime, sink, log.failure)
+            log.wall_s = time.perf_counter() - loop_start
             raise LoopFailed(log.failure, log, isinstance(exc, KeyboardInterrupt)) from exc
         finally:
             log.counters = target.counters()
@@ -179,40 +180,98 @@ def run_loop(
 
 @dataclass
 class _LastMeasured:
-    beta: np.ndarray | None = None  # the steering of the last measurement (what bring_to_rest holds)
+    meas: Measurement | None = None  # the last measurement taken
+    beta: np.ndarray | None = None  # the steering of the last usable measurement (what bring_to_rest holds)
+    ramping: bool = False  # the failure's rest ramp is under way (a failure within it ends it: bring_to_rest)
 
 
 def _steps(log: RunLog, last: _LastMeasured, tracker: Tracker, target: Target, max_duration: float, on_step,
            realtime: bool, sink: LogSink | None) -> None:
-    bounds = tracker.robot.bounds
-    period = tracker.period
-    next_step = time.perf_counter()  # realtime: when the next step is due
+    clock = _Pace(tracker.period, realtime)
     while True:
-        meas = target.measure()
-        truth = target.true_pose()
-        last.beta = meas.beta
-        failures, fallbacks = tracker.nmpc_failures, tracker.fallback_steps
-        t0 = time.perf_counter()
-        raw, info = tracker.step(meas)
-        cmd, violated = clamp_command(raw, info.u, bounds)
-        t1 = time.perf_counter()
-        target.command(cmd)
-        row = StepRow(meas.t, info, cmd, raw, (t1 - t0) * 1e3, target.slip, truth)
-        errors = log.add(row, violated, tracker.nmpc_failures - failures, tracker.fallback_steps - fallbacks)
-        if sink is not None:
-            sink.write(row, *errors)
-        if on_step is not None:
-            on_step(meas.t, info.state)
+        _one_step(log, last, tracker, target, target.measure(), on_step, sink)
         if tracker.finished:
             return
-        if meas.t > max_duration:
+        if last.meas.t > max_duration:
             raise RunFailed(f"the robot did not come to rest within {max_duration:.0f} s")
-        if realtime:
-            # Keep the steps on the period's grid: a step that sleeps `period` after its own work
-            # runs slow, and a robot would then travel further per step than the tracker integrates.
+        clock.wait()
+
+
+class _Pace:
+    """Keeps a real-time loop's steps on the period's grid: a step that sleeps `period` after its own work runs
+    slow, and a robot would then travel further per step than the tracker integrates."""
+
+    def __init__(self, period: float, realtime: bool):
+        self.period, self.realtime = period, realtime
+        self.next_step = time.perf_counter()  # when the next step is due
+
+    def wait(self) -> None:
+        if self.realtime:
             now = time.perf_counter()
-            next_step = max(next_step + period, now - period)
-            time.sleep(max(0.0, next_step - now))
+            self.next_step = max(self.next_step + self.period, now - self.period)
+            time.sleep(max(0.0, self.next_step - now))
+
+
+def _one_step(log: RunLog, last: _LastMeasured, tracker: Tracker, target: Target, meas: Measurement, on_step,
+              sink: LogSink | None) -> None:
+    """Measure, step the tracker, clamp, command, record one control step."""
+    truth = target.true_pose()
+    last.meas = meas
+    if np.all(np.isfinite(meas.beta)) and len(meas.beta) == tracker.n:
+        last.beta = meas.beta
+    failures, fallbacks = tracker.nmpc_failures, tracker.fallback_steps
+    rested = bool(tracker.rests)  # (before the step: the step that comes to rest first is in the end window)
+    t0 = time.perf_counter()
+    raw, info = tracker.step(meas)
+    cmd, violated = clamp_command(raw, info.u, tracker.robot.bounds)
+    t1 = time.perf_counter()
+    target.command(cmd)
+    row = StepRow(meas.t, info, cmd, raw, (t1 - t0) * 1e3, target.slip, truth)
+    ends = tracker.t_start is not None and meas.t >= tracker.t_start + tracker.ref.duration - END_WINDOW
+    errors = log.add(row, violated, tracker.nmpc_failures - failures, tracker.fallback_steps - fallbacks,
+                     ends and not rested)
+    if sink is not None:
+        sink.write(row, *errors)
+    if on_step is not None:
+        on_step(meas.t, info.state)
+
+
+def _rest_after_failure(log: RunLog, last: _LastMeasured, tracker: Tracker, target: Target, realtime: bool,
+                        sink: LogSink | None, why: str) -> None:
+    """After a failure of the loop: the tracker's fault ramp (swmrctl.tracker.rest) brings the wheels to rest from
+    their measured speeds, every step logged; a target that cannot be measured any more is ramped down from the last
+    measurement. Ends with the target's own bring_to_rest, also when anything fails meanwhile."""
+    if last.ramping:
+        return
+    last.ramping = True
+    period = tracker.period
+    try:
+        if not tracker.finished:
+            tracker.fail(why, last.meas)
+        clock = _Pace(period, realtime)
+        measurable = True
+        limit = last.meas.t + tracker.ramp.duration() + 2.0 + 10 * period if tracker.ramp else last.meas.t
+        writing = sink if log.log_failure is None and getattr(sink, "error", None) is None else None
+        while not tracker.finished and last.meas.t <= limit:
+            clock.wait()
+            meas = None
+            if measurable:
+                try:
+                    meas = target.measure()
+                except Exception:
+                    measurable = False
+            if meas is None:  # open loop: the last measurement, its time moved on, no measured drive
+                prev = last.meas
+                meas = Measurement(prev.t + period, prev.pose.copy(), prev.beta.copy())
+            try:
+                _one_step(log, last, tracker, target, meas, None, writing)
+            except LogWriteFailed:
+                writing = None
+    except BaseException:
+        pass
+    finally:
+        if last.beta is not None:
+            target.bring_to_rest(last.beta)
 
 
 @contextmanager
