@@ -92,6 +92,7 @@ class RosTarget(Target):
         self.emergency_silence = EmergencyStopSilence(hw.emergency_stop_timeout)
         self.signals = StopSignals()
         self._writers: list[DataWriter] = []
+        self.joint_state_observer = None  # called with every joint state received (swmrctl.bag records them)
 
         self._participant = DomainParticipant(domain_id)
         self._joint_states = self._reader("joint_states", JointState)
@@ -196,6 +197,8 @@ class RosTarget(Target):
         for msg in self._joint_states.take(N=100):
             if isinstance(msg, JointState):
                 self.intake.take(msg)
+                if self.joint_state_observer is not None:
+                    self.joint_state_observer(msg)
         self._take_extra()
 
     # ------------------------------------------------------------------ Target

@@ -1,4 +1,4 @@
-"""Command line: `swmrctl track | solvers | compare | paper | report | bench`.
+"""Command line: `swmrctl track | serve | solvers | compare | paper | report | bench`.
 
 Heavy packages (CasADi, Clarabel, matplotlib) are imported inside the commands so that
 `swmrctl --help` stays fast. Exit status (README, "Exit status"): 0 success (for `track`: the trajectory was
@@ -105,6 +105,46 @@ def track(
             mujoco=MujocoOptions(steering=mujoco_steering, pose=mujoco_pose, friction=mujoco_friction,
                                  torsion=mujoco_torsion, payload_mass=mujoco_payload,
                                  payload_offset=tuple(mujoco_payload_offset)),
+        )
+
+
+@app.command("serve")
+def serve(
+    robot: str = typer.Option("mpo700", help="Robot file (YAML path) or the name of a shipped robot."),
+    target: str = typer.Option("sim", help="What to drive: sim, mujoco, mpo700 or ros2-control (as `track`)."),
+    out: Path = typer.Option(Path("runs"), help="Folder under which every followed path gets its run folder."),
+    solver: str = typer.Option("clarabel-rti", help="NMPC backend (see `swmrctl solvers`)."),
+    controller: str = typer.Option("nmpc", help="Who is in charge in Moving: nmpc, kinematic or dfl."),
+    strict: bool = typer.Option(False, "--strict", help="Reject a path that asks a wheel for more than its limits."),
+    record: bool = typer.Option(False, "--record", help="Write every run's run.mcap (a rosbag2 MCAP) into its run folder."),
+    start_pose: tuple[float, float, float] = typer.Option((0.0, 0.0, 0.0), help="sim, mujoco: where the robot stands "
+                                                          "(X Y THETA); a real robot: where its odometry starts."),
+    namespace: Optional[str] = typer.Option(None, help="ROS namespace of the robot and of serve's topics (default: the robot file's)."),
+    domain_id: Optional[int] = typer.Option(None, help="ROS 2 / DDS domain id (default: $ROS_DOMAIN_ID, else 0)."),
+    latency: int = typer.Option(0, help="sim, mujoco: command latency in control periods."),
+    steer_lag: float = typer.Option(0.0, help="sim: time constant of the steering drives in s."),
+    drive_lag: float = typer.Option(0.0, help="sim: time constant of the driving motors in s."),
+    noise_position: float = typer.Option(0.0, help="sim, mujoco: std. dev. of measured x, y (m)."),
+    noise_heading: float = typer.Option(0.0, help="sim, mujoco: std. dev. of measured heading (rad)."),
+    seed: int = typer.Option(0, help="sim, mujoco: seed of the measurement noise."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No line on stderr for every change of the status."),
+) -> None:
+    """Hold the robot at rest and follow every nav_msgs/Path sent on swmrctl/path (docs/ros.md), one run folder
+    each under --out, until Ctrl-C or SIGTERM. Exit status 0: nothing failed; 1: a path or the robot failed;
+    2: bad input."""
+    from hw.ros_options import RosOptions
+    from hw.sim import SimOptions
+
+    from .serve.command import ServeOptions, serve_command
+
+    with _exit_status():
+        serve_command(
+            ServeOptions(robot=robot, solver=solver, target=target, out=out, strict=strict, record=record,
+                         quiet=quiet, start_pose=tuple(start_pose), controller=controller),
+            sim=SimOptions(steer_lag=steer_lag, drive_lag=drive_lag, latency_steps=latency,
+                           noise_position=noise_position, noise_heading=noise_heading, seed=seed),
+            ros=RosOptions(namespace=namespace, domain_id=domain_id),
+            mujoco=None,
         )
 
 

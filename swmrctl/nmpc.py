@@ -77,6 +77,14 @@ class Nmpc:
         i = self._inputs_at + NU * k
         return self._plan[i:i + NU]
 
+    def predicted_poses(self) -> tuple[np.ndarray, float] | None:
+        """The last plan's poses (x, y, theta) at its N+1 nodes, dt apart, and how long ago [s] its first node was;
+        None without a plan."""
+        if self._plan is None:
+            return None
+        states = self._plan[:self._inputs_at].reshape(self.ocp.N + 1, NX)
+        return states[:, :3].copy(), self._plan_age
+
     def prepare_step(
         self, chi_k: np.ndarray, x: np.ndarray, coefficients: np.ndarray, rate: np.ndarray
     ) -> PreparedStep:

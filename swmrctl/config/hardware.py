@@ -8,6 +8,7 @@ the topics (their defaults depend on the interface), the odometry swmrctl publis
 
 from __future__ import annotations
 
+import math
 import re
 from typing import Annotated, Any, Callable, Literal
 
@@ -137,6 +138,32 @@ class OdometryConfig(Section):
         return self
 
 
+class ServeTopicsConfig(Section):
+    """The topics of `swmrctl serve` (and the streams `track` publishes on a ROS target), relative to the
+    namespace unless they start with /."""
+
+    path: TopicName = "swmrctl/path"  # nav_msgs/Path in: the paths to follow (an empty one: stop)
+    status: TopicName = "swmrctl/status"  # std_msgs/String out: one JSON object (docs/ros.md)
+    reference: TopicName = "swmrctl/reference"  # nav_msgs/Path out, transient local: the timed reference
+    plan: TopicName = "swmrctl/plan"  # nav_msgs/Path out, every step: the NMPC's predicted poses
+    reference_pose: TopicName = "swmrctl/reference_pose"  # geometry_msgs/PoseStamped out, every step
+
+
+class ServeConfig(Section):
+    """`swmrctl serve`: its topics, when a path starts at the robot, how a geometric path is timed, what a new
+    path does to the one being followed (docs/ros.md)."""
+
+    topics: ServeTopicsConfig = Field(default_factory=ServeTopicsConfig)
+    start_distance: In(positive(10.0, "m")) = 0.1  # m: the path's first pose this close to the robot, or rejected
+    start_angle: In(positive(math.pi, "rad")) = 0.3  # rad: likewise for the heading
+    # A geometric path (no times): timed at most this fast along it, with the `smooth` profile of the
+    # trajectory file (ramps of min(3 s, duration/4)); the duration is the longer of the two.
+    speed: In(positive(10.0, "m/s")) = 0.3  # m/s
+    angular_speed: In(positive(10.0, "rad/s")) = 0.5  # rad/s
+    new_path: Literal["replace", "reject"] = "replace"  # a path while one is followed: stop, then start it; or reject it
+    status_period: In(positive(10.0, "s")) = 1.0  # s: the status is published at least this often
+
+
 class HardwareConfig(Section):
     """How the real robot is driven over ROS 2: through Neobotix's driver (`neobotix`, target mpo700) or two
     ros2_control forward command controllers (`ros2_control`, target ros2-control)."""
@@ -160,6 +187,12 @@ class HardwareConfig(Section):
     frozen_joint_state_timeout: In(positive(10.0, "s")) = 0.3
     # s: a control step that starts more than this after its period stops the robot (the loop stalled)
     control_overrun: In(positive(10.0, "s")) = 0.1
+    serve: ServeConfig = Field(default_factory=ServeConfig)  # swmrctl serve
+    # The pose fed to the controller for a path in `map_frame`: `tf` (map -> odom from /tf, composed with the
+    # wheel odometry) or `odometry` (paths only in the odometry's frame)
+    pose_source: Literal["odometry", "tf"] = "odometry"
+    map_frame: FrameId = "map"
+    tf_timeout: In(positive(60.0, "s")) = 0.5  # s: no map -> odom transform for this long stops the robot
 
     @field_validator("wheels")
     @classmethod

@@ -1,0 +1,391 @@
+"""`--record`: every run as a ROS 2 bag, `run.mcap` in its run folder.
+
+A rosbag2 MCAP file (profile `ros2`, CDR messages, each type's message definition embedded as rosbag2 writes it,
+`ros2msg`), readable by `ros2 bag`, Foxglove, PlotJuggler and the `rosbags` package. The messages are made and
+serialised by `rosbags` (its typestore of ROS 2 Jazzy: the definitions, their hashes, CDR); the file is written
+here, record by record (McapFile), because it must stay readable while the run goes: once a second the messages
+since the last flush are appended and the file closed again behind them with a data-end record and a footer
+(whose summary offset 0 tells a reader to scan the records). A run killed at any moment leaves a bag that holds
+every message up to its last flush.
+
+Topics (ROS names, in the robot's namespace as the topics themselves are): the odometry and /tf (odom -> base,
+and map -> odom as heard), the joint states (a ROS target's as received; a simulator's made from its wheels),
+the commands as sent in their ROS types (trajectory_msgs/JointTrajectory for the MPO-700's driver, two
+std_msgs/Float64MultiArray for ros2_control's controllers; a simulator's in its robot file's interface, else as
+a JointTrajectory), swmrctl/reference, swmrctl/plan, swmrctl/reference_pose, swmrctl/status and, on a
+simulator, `truth` (geometry_msgs/PoseStamped: the true pose). Every message is logged at its control step's
+time (a simulator's: simulated time from a fixed epoch).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import json
+import struct
+import time
+from pathlib import Path
+
+import numpy as np
+
+BAG_FILE = "run.mcap"
+MAGIC = b"\x89MCAP0\r\n"
+FLUSH_INTERVAL = 1.0  # s between appends to the file
+LIBRARY = "swmrctl"
+
+
+# ------------------------------------------------------------------------------------------- the file
+
+def _string(text: str) -> bytes:
+    data = text.encode("utf-8")
+    return struct.pack("<I", len(data)) + data
+
+
+def _record(opcode: int, content: bytes) -> bytes:
+    return struct.pack("<BQ", opcode, len(content)) + content
+
+
+def _tail() -> bytes:
+    """Data end (no CRC) and a footer without a summary (offset 0: scan the records), then the magic."""
+    return _record(0x0F, struct.pack("<I", 0)) + _record(0x02, struct.pack("<QQI", 0, 0, 0)) + MAGIC
+
+
+class McapFile:
+    """An MCAP file of profile ros2 written as it goes (see the module's doc)."""
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+        self._file = open(self.path, "xb")
+        self._file.write(MAGIC + _record(0x01, _string("ros2") + _string(LIBRARY)))
+        self._end = self._file.tell()  # where the next records go (the tail follows them)
+        self._buffer = io.BytesIO()
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[tuple[str, str], int] = {}
+        self._sequence = 0
+        self._flushed_at = time.monotonic()
+        self.messages = 0
+        self.flush()
+
+    def schema(self, name: str, definition: str) -> int:
+        if name not in self._schemas:
+            self._schemas[name] = k = len(self._schemas) + 1
+            self._buffer.write(_record(0x03, struct.pack("<H", k) + _string(name) + _string("ros2msg")
+                                       + _string(definition)))
+        return self._schemas[name]
+
+    def channel(self, topic: str, schema: int, metadata: dict[str, str]) -> int:
+        key = (topic, str(schema))
+        if key not in self._channels:
+            self._channels[key] = k = len(self._channels) + 1
+            pairs = b"".join(_string(a) + _string(b) for a, b in metadata.items())
+            self._buffer.write(_record(0x04, struct.pack("<HH", k, schema) + _string(topic) + _string("cdr")
+                                       + struct.pack("<I", len(pairs)) + pairs))
+        return self._channels[key]
+
+    def message(self, channel: int, log_time_ns: int, data: bytes) -> None:
+        self._sequence += 1
+        self._buffer.write(_record(0x05, struct.pack("<HIQQ", channel, self._sequence, log_time_ns, log_time_ns)
+                                   + bytes(data)))
+        self.messages += 1
+        if time.monotonic() - self._flushed_at >= FLUSH_INTERVAL:
+            self.flush()
+
+    def flush(self) -> None:
+        """Append what came since the last flush, then the tail: the file on disk is a whole MCAP file again."""
+        data = self._buffer.getvalue()
+        self._buffer.seek(0)
+        self._buffer.truncate()
+        f = self._file
+        f.seek(self._end)
+        f.write(data)
+        self._end = f.tell()
+        f.write(_tail())
+        f.flush()
+        self._flushed_at = time.monotonic()
+
+    def close(self) -> None:
+        if self._file.closed:
+            return
+        try:
+            self.flush()
+        finally:
+            self._file.close()
+
+
+# --------------------------------------------------------------------------------------- the messages
+
+_TYPESTORE = None
+
+
+def typestore():
+    """rosbags' typestore of ROS 2 Jazzy (the definitions of every type recorded)."""
+    global _TYPESTORE
+    if _TYPESTORE is None:
+        from rosbags.typesys import Stores, get_typestore
+
+        _TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+    return _TYPESTORE
+
+
+def ros_type_name(msg) -> str:
+    """`pkg/msg/Name` of one of hw/ros_types.py's DDS structs (`pkg::msg::dds_::Name_`)."""
+    pkg, _, _, name = msg.__idl_typename__.split("::")
+    return f"{pkg}/msg/{name[:-1]}"
+
+
+def to_rosbags(msg, store=None):
+    """A DDS message of hw/ros_types.py as the same message of rosbags' typestore (field by field: structs and
+    sequences of structs or strings as such, sequences and arrays of numbers as numpy arrays)."""
+    store = store or typestore()
+    cls = store.types[ros_type_name(msg)]
+    kinds = _field_kinds(type(msg))
+    values = {}
+    for f in dataclasses.fields(msg):
+        value = getattr(msg, f.name)
+        kind = kinds[f.name]
+        if kind == "struct":
+            value = to_rosbags(value, store)
+        elif kind == "structs":
+            value = [to_rosbags(v, store) for v in value]
+        elif kind == "strings":
+            value = list(value)
+        elif kind == "numbers":
+            value = np.array(value, dtype=np.float64)
+        values[f.name] = value
+    return cls(**values)
+
+
+_KINDS: dict[type, dict[str, str]] = {}
+
+
+def _field_kinds(cls: type) -> dict[str, str]:
+    """Each field of a DDS struct: struct, structs, strings, numbers (a sequence or array of float64), or plain."""
+    if cls not in _KINDS:
+        import typing
+
+        from cyclonedds.idl import IdlStruct
+        from cyclonedds.idl import types as idl
+
+        hints = typing.get_type_hints(cls, include_extras=True)
+        kinds = {}
+        for name, hint in hints.items():
+            kind = "plain"
+            if isinstance(hint, type) and issubclass(hint, IdlStruct):
+                kind = "struct"
+            elif typing.get_origin(hint) is typing.Annotated:
+                meta = typing.get_args(hint)[1]
+                if isinstance(meta, (idl.sequence, idl.array)):
+                    sub = meta.subtype
+                    if isinstance(sub, type) and issubclass(sub, IdlStruct):
+                        kind = "structs"
+                    elif sub is str:
+                        kind = "strings"
+                    else:
+                        kind = "numbers"
+            kinds[name] = kind
+        _KINDS[cls] = kinds
+    return _KINDS[cls]
+
+
+class Bag:
+    """A run.mcap: messages of hw/ros_types.py by ROS topic name, each serialised by rosbags."""
+
+    def __init__(self, path: Path):
+        self.file = McapFile(path)
+        self._channels: dict[str, tuple[int, str]] = {}
+
+    def write(self, topic: str, msg, stamp: float) -> None:
+        store = typestore()
+        name = ros_type_name(msg)
+        if topic not in self._channels:
+            definition, _ = store.generate_msgdef(name, ros_version=2)
+            schema = self.file.schema(name, definition)
+            self._channels[topic] = (self.file.channel(topic, schema, {}), name)
+        channel, _ = self._channels[topic]
+        self.file.message(channel, int(round(stamp * 1e9)), store.serialize_cdr(to_rosbags(msg, store), name))
+
+    def close(self) -> None:
+        self.file.close()
+
+
+# ------------------------------------------------------------------------------------------ recording
+
+class Recorder:
+    """What a run records (the module's doc), fed by the serve loop or `track`: `begin` with the run folder,
+    then every step's odometry (`odometry`), joint states (`joint_state`), commands and streams (`step`),
+    status (`status`), `end`."""
+
+    def __init__(self, robot, target, target_name: str, namespace: str, odometry, streams):
+        from hw.ros_types import dds_topic
+
+        self.robot, self.target, self.target_name = robot, target, target_name
+        self.namespace = namespace
+        self.odometry_config = odometry
+        self.topic = lambda name: dds_topic(namespace, name)[2:]  # the ROS name: rt/ns/x -> /ns/x
+        self.streams = {key: self.topic(value) for key, value in streams.model_dump().items()}
+        self.bag: Bag | None = None
+        self.simulated = target_name in ("sim", "mujoco")
+        self._odometry = None
+        self._joints = None
+        self._rolling = np.zeros(robot.n)
+        self._last_t: float | None = None
+        self._frame = odometry.odom_frame
+        if robot.hardware is not None:
+            from hw.joint_map import JointMap
+
+            self._joints = JointMap.from_robot(robot)
+        from hw.odometry_out import OdometryOut, covariance
+
+        class _Messages(OdometryOut):  # the odometry out's messages, without its writers
+            def __init__(self, config):
+                self.config = config
+                self._pose_covariance = covariance(config.pose_covariance_diagonal)
+                self._twist_covariance = covariance(config.twist_covariance_diagonal)
+
+        self._odometry = _Messages(odometry)
+        if target_name in ("mpo700", "ros2-control"):
+            target.joint_state_observer = self.joint_state
+
+    @classmethod
+    def for_target(cls, robot, target, target_name: str, settings) -> Recorder:
+        return cls(robot, target, target_name, settings.namespace, settings.odometry, settings.serve.topics)
+
+    @property
+    def recording(self) -> bool:
+        return self.bag is not None
+
+    def begin(self, folder: Path, reference=None, frame: str | None = None) -> None:
+        self.bag = Bag(Path(folder) / BAG_FILE)
+        self._frame = frame or self.odometry_config.odom_frame
+        self._last_t = None
+
+    def end(self) -> None:
+        if self.bag is not None:
+            self.bag.close()
+            self.bag = None
+
+    # ------------------------------------------------------------------ fed as the run goes
+    def joint_state(self, msg) -> None:
+        """A ROS target's joint state as received (stamped by the robot: logged at its own stamp)."""
+        if self.bag is not None:
+            self.bag.write(self.topic(self.robot.hardware.topics.joint_states), msg, msg.header.stamp.seconds())
+
+    def odometry(self, meas, stamp: float, map_transform=None) -> None:
+        """The odometry of a step (odom frame) and its transforms on /tf."""
+        self._now_stamp = stamp
+        if self.bag is None:
+            return
+        from hw.ros_types import Header, Time, TransformStamped
+
+        time_msg = Time.from_seconds(stamp)
+        twist = meas.twist if meas.twist is not None else np.zeros(3)
+        odometry, tf = self._odometry.messages(time_msg, meas.pose, twist)
+        c = self.odometry_config
+        self.bag.write(self.topic(c.topic), odometry, stamp)
+        if map_transform is not None:
+            from hw.ros_streams import quaternion
+            from hw.ros_types import Transform, Vector3
+
+            x, y, theta = (float(v) for v in map_transform)
+            tf.transforms.append(TransformStamped(Header(time_msg, self.map_frame), c.odom_frame,
+                                                  Transform(Vector3(x, y, 0.0), quaternion(theta))))
+        self.bag.write(self.topic(c.tf_topic), tf, stamp)
+        if self.simulated:
+            self._simulated_joint_state(meas, stamp)
+
+    map_frame = "map"
+
+    def _simulated_joint_state(self, meas, stamp: float) -> None:
+        """The simulated wheels as a driver would report them: steering angles and rates, wheel angles and spin."""
+        from hw.ros_types import Header, JointState, Time
+
+        target = self.target
+        if hasattr(target, "joint_states") and callable(target.joint_states):  # MuJoCo's encoders
+            steer, steer_rate, drive = target.joint_states()
+        else:
+            steer = np.asarray(getattr(target, "beta", meas.beta), float)
+            steer_rate = np.asarray(getattr(target, "steer_rate", np.zeros(self.robot.n)), float)
+            drive = np.asarray(getattr(target, "drive_velocity", np.zeros(self.robot.n)), float)
+        if self._last_t is not None:
+            self._rolling = self._rolling + drive / self.robot.wheel_radius * (meas.t - self._last_t)
+        self._last_t = meas.t
+        names, positions, velocities = self._joint_values(self._rolling, steer, steer_rate, drive)
+        self.bag.write(self.topic(self._joint_states_topic()), JointState(Header(Time.from_seconds(stamp), ""), names,
+                                                                          positions, velocities, []), stamp)
+
+    def _joint_states_topic(self) -> str:
+        return self.robot.hardware.topics.joint_states if self.robot.hardware is not None else "joint_states"
+
+    def _joint_values(self, rolling, beta, steer_rate, drive) -> tuple[list[str], list[float], list[float]]:
+        if self._joints is not None:
+            positions, velocities = self._joints.to_joints(rolling, beta, steer_rate, drive)
+            return list(self._joints.names), positions.tolist(), velocities.tolist()
+        n = self.robot.n
+        names = [f"wheel{i + 1}_{kind}" for i in range(n) for kind in ("drive", "steer")]
+        positions = np.empty(2 * n)
+        velocities = np.empty(2 * n)
+        positions[0::2], positions[1::2] = rolling, beta
+        velocities[0::2], velocities[1::2] = np.asarray(drive) / self.robot.wheel_radius, steer_rate
+        return names, positions.tolist(), velocities.tolist()
+
+    def step(self, row, stamp: float, *, reference_pose=None, plan=None) -> None:
+        """A control step: the commands as sent, the streams, the true pose."""
+        if self.bag is None:
+            return
+        for topic, msg in self._commands(row.cmd, stamp):
+            self.bag.write(topic, msg, stamp)
+        if reference_pose is not None:
+            self.bag.write(self.streams["reference_pose"], reference_pose, stamp)
+        if plan is not None:
+            self.bag.write(self.streams["plan"], plan, stamp)
+        if row.true_pose is not None:
+            from hw.ros_streams import pose_message
+            from hw.ros_types import Time
+
+            self.bag.write(self.topic("truth"), pose_message(row.true_pose, Time.from_seconds(stamp), self._frame),
+                           stamp)
+
+    def _commands(self, cmd, stamp: float):
+        """The command of a step as the robot's driver gets it: (topic, message) pairs."""
+        from hw.ros_types import Duration, Float64MultiArray, Header, JointTrajectory, JointTrajectoryPoint, Time
+
+        target = self.target
+        if hasattr(target, "trajectory_message"):  # the MPO-700's driver
+            yield self.topic(self.robot.hardware.topics.joint_trajectory), target.trajectory_message(cmd)
+            return
+        if hasattr(target, "joint_commands"):  # ros2_control's two controllers
+            steering, drive = target.joint_commands(cmd)
+            topics = self.robot.hardware.topics
+            yield self.topic(topics.drive_commands), Float64MultiArray(data=drive)
+            yield self.topic(topics.steering_commands), Float64MultiArray(data=steering)
+            return
+        period = 1.0 / self.robot.control.rate_hz
+        beta_end = cmd.beta + cmd.steer_rate * period
+        hw = self.robot.hardware
+        if hw is not None and hw.interface == "ros2_control":
+            yield self.topic(hw.topics.drive_commands), Float64MultiArray(
+                data=self._joints.drive_joint_velocity(cmd.drive_velocity).tolist())
+            yield self.topic(hw.topics.steering_commands), Float64MultiArray(
+                data=self._joints.steer_position(beta_end).tolist())
+            return
+        names, positions, velocities = self._joint_values(self._rolling, beta_end, cmd.steer_rate, cmd.drive_velocity)
+        point = JointTrajectoryPoint(positions=positions, velocities=velocities,
+                                     time_from_start=Duration(0, int(round(period * 1e9))))
+        topic = hw.topics.joint_trajectory if hw is not None else "drives/joint_trajectory"
+        yield self.topic(topic), JointTrajectory(Header(Time.from_seconds(stamp), ""), names, [point])
+
+    def status(self, status: dict) -> None:
+        if self.bag is not None:
+            from hw.ros_types import String
+
+            self.bag.write(self.streams["status"], String(json.dumps(status)), self._now_stamp)
+
+    def reference(self, msg, stamp: float) -> None:
+        if self.bag is not None:
+            self.bag.write(self.streams["reference"], msg, stamp)
+
+    _now_stamp = 0.0
+
+    def rest_step(self, meas, stamp: float) -> None:
+        """A step between runs (nothing is recorded then: a bag is a run's)."""
+        self._now_stamp = stamp

@@ -1,0 +1,68 @@
+"""What a followed path's run shows as it goes: its run folder's log sink, teed to the streams (the reference
+pose and the NMPC's plan every step, hw/ros_streams.py) and to the bag (swmrctl.bag), row by row.
+
+ObservedFolder is the run folder of `track` (swmrctl.run_folder.RunFolder) whose log sink is a Tee, and whose
+summary.json keeps what serve made of the path (`serve`: its stamp, frame, timing, and why it was stopped).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..run import StepRow
+from ..run_folder import LogWriter, RunFolder
+
+
+class Tee:
+    """A log sink (swmrctl.run.LogSink) that writes each step to the run's log, then hands it to `observe`."""
+
+    def __init__(self, log: LogWriter, observe):
+        self.log = log
+        self.observe = observe
+
+    def write(self, row: StepRow, e_p: float, e_theta: float) -> None:
+        self.log.write(row, e_p, e_theta)
+        self.observe(row)
+
+    def close(self) -> None:
+        self.log.close()
+
+    def __getattr__(self, name: str):  # rows, error, path: the log's
+        return getattr(self.__dict__["log"], name)
+
+
+class ObservedFolder(RunFolder):
+    """The run folder of one followed path (see the module's doc)."""
+
+    def __init__(self, path: Path, server):
+        super().__init__(path)
+        self.server = server
+        self.staging: Path | None = None  # where the path's trajectory file was made
+        self.summary: dict | None = None
+
+    def start(self, inputs, n, icr=None):
+        return Tee(super().start(inputs, n, icr), self.server.observe_step)
+
+    def finish(self, summary: dict) -> None:
+        run = self.server.run_
+        if run is not None:
+            path = run.path
+            summary = {**summary, "serve": {"path_stamp": path.stamp, "frame": path.frame_id, "timed": path.timed,
+                                            "poses": len(path.poses), "stopped_by": run.stop_reason}}
+        self.summary = summary
+        super().finish(summary)
+
+
+def plan_poses(tracker, t: float) -> tuple[np.ndarray, np.ndarray]:
+    """The NMPC's predicted poses (x, y, theta) and their times, from the step at time t (none outside Moving)."""
+    from ..interfaces import State
+
+    predicted = tracker.c.nmpc.predicted_poses() if tracker.state == State.MOVING else None
+    if predicted is None:
+        return np.zeros((0, 3)), np.zeros(0)
+    poses, age = predicted
+    # The plan was made at the step of its node 0, `age` ago less the period it has been advanced by since.
+    times = t + tracker.period - age + tracker.c.ocp.settings.dt * np.arange(len(poses))
+    return poses, times

@@ -1,0 +1,506 @@
+"""`swmrctl serve`: a long-running process that holds the robot at rest and follows each path it is sent.
+
+One control loop, on the period grid of the robot file, for as long as the process runs: between paths it
+measures the robot and commands rest (the targets' watchdogs and e-stop handling run as in `track`); a path
+(hw/ros_streams.py: `swmrctl/path`) is checked (paths.py), made into a trajectory file and its samples in a
+staging folder (in a thread, while the loop holds the robot), and followed by the run loop of `track`
+(swmrctl.app.run_into) into a run folder of its own under --out. While a path is followed, an empty path stops
+it and a new one replaces it (`hardware.serve.new_path`): the tracker is told to stop (stops.py) and comes to
+rest by its stop planner, then the new path starts from there if it starts at the robot.
+
+The status (docs/ros.md) goes out on every change and at least every `hardware.serve.status_period`; the
+reference, the NMPC's plan and the reference pose with every step (streams.py); with --record every run's
+run.mcap (swmrctl.bag).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import math
+import shutil
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from ..errors import Interrupted, RunFailed
+from ..interfaces import Measurement, State, Target, WheelCommand
+from .paths import CheckedPath, PathInput, PathRejected, check_path, start_problem
+
+# The status's states (docs/ros.md, "What each status means").
+IDLE, ACCEPTED, MOVING, STOPPING = "idle", "accepted", "moving", "stopping"
+SUCCEEDED, FAILED, REJECTED, CANCELLED = "succeeded", "failed", "rejected", "cancelled"
+STATES = (IDLE, ACCEPTED, MOVING, STOPPING, SUCCEEDED, FAILED, REJECTED, CANCELLED)
+SIM_EPOCH = 1_000_000_000.0  # s: a simulator's time 0 in the stamps it publishes and records (2001-09-09)
+
+
+class MapTransformLost(RuntimeError):
+    """A path in the map frame is followed and no map -> odom transform came for hardware.tf_timeout."""
+
+
+def compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The planar pose b seen in the frame in which the frame of b is at pose a."""
+    c, s = math.cos(a[2]), math.sin(a[2])
+    return np.array([a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], a[2] + b[2]])
+
+
+class ServedTarget(Target):
+    """The robot as serve drives it: the target, its odometry published for a simulator (a ROS target publishes
+    its own), and the pose given in the map frame while a map-frame path is followed (map -> odom from /tf
+    composed with the odometry; MapTransformLost once it is older than tf_timeout)."""
+
+    def __init__(self, target: Target, bus, *, odometry_out=None, stamp: Callable[[float], float],
+                 tf_timeout: float = 0.5, recorder=None):
+        self.target = target
+        self.recorder = recorder
+        self.bus = bus
+        self.odometry_out = odometry_out
+        self.stamp = stamp
+        self.tf_timeout = tf_timeout
+        self.in_map = False  # give poses in the map frame
+        self.realtime = True
+        self.name = target.name
+        self._theta_branch = 0.0  # the map transform's heading, unwrapped from one transform to the next
+        if hasattr(target, "true_pose"):
+            self.true_pose = self._true_pose
+
+    def __getattr__(self, name: str) -> Any:  # slip, rolling_angle, speed_factor...: the target's
+        return getattr(self.__dict__["target"], name)
+
+    def map_pose(self) -> np.ndarray | None:
+        """The map -> odom transform, its heading continuous; None if none came within tf_timeout."""
+        tf = self.bus.take_tf() if self.bus is not None else None
+        if tf is None or time.monotonic() - tf.received > self.tf_timeout:
+            return None
+        theta = self._theta_branch + math.remainder(tf.pose[2] - self._theta_branch, 2 * math.pi)
+        self._theta_branch = theta
+        return np.array([tf.pose[0], tf.pose[1], theta])
+
+    def in_frame(self, pose: np.ndarray) -> np.ndarray:
+        if not self.in_map:
+            return pose
+        transform = self.map_pose()
+        if transform is None:
+            tf = self.bus.map_transform
+            age = "none came" if tf is None else f"the last came {time.monotonic() - tf.received:.2f} s ago"
+            raise MapTransformLost(f"no {self.bus.map_frame} -> {self.bus.odom_frame} transform for "
+                                   f"hardware.tf_timeout {self.tf_timeout:g} s ({age}): the robot was stopped")
+        return compose(transform, pose)
+
+    def measure(self) -> Measurement:
+        meas = self.target.measure()
+        if self.odometry_out is not None:
+            from hw.ros_types import Time
+
+            twist = meas.twist if meas.twist is not None else np.zeros(3)
+            self.odometry_out.publish(Time.from_seconds(self.stamp(meas.t)), meas.pose, twist)
+        odometry = meas
+        if self.in_map:
+            meas = Measurement(meas.t, self.in_frame(meas.pose), meas.beta, meas.twist)
+        if self.recorder is not None:
+            tf = self.bus.map_transform if self.bus is not None else None
+            self.recorder.odometry(odometry, self.stamp(meas.t), None if tf is None else tf.pose)
+        return meas
+
+    def _true_pose(self) -> np.ndarray:
+        truth = self.target.true_pose()
+        if self.in_map and self.bus.map_transform is not None:
+            return compose(self.bus.map_transform.pose, truth)
+        return truth
+
+    def command(self, cmd: WheelCommand) -> None:
+        self.target.command(cmd)
+
+    def bring_to_rest(self, beta: np.ndarray) -> None:
+        self.target.bring_to_rest(beta)
+
+    def counters(self) -> dict:
+        return self.target.counters()
+
+    def close(self) -> None:
+        self.target.close()
+
+
+@dataclass
+class Settings:
+    """What serve needs of the robot file (hardware.serve and the pose source; their defaults without one)."""
+
+    serve: Any  # config.hardware.ServeConfig
+    pose_source: str
+    map_frame: str
+    tf_timeout: float
+    odometry: Any  # config.hardware.OdometryConfig
+    namespace: str
+
+    @classmethod
+    def of(cls, robot, namespace: str | None) -> Settings:
+        from ..config.hardware import OdometryConfig, ServeConfig
+
+        hw = robot.hardware
+        if hw is None:
+            return cls(ServeConfig(), "odometry", "map", 0.5, OdometryConfig(), namespace or "")
+        return cls(hw.serve, hw.pose_source, hw.map_frame, hw.tf_timeout, hw.odometry,
+                   hw.namespace if namespace is None else namespace)
+
+    @property
+    def frames(self) -> tuple[str, ...]:
+        odom = self.odometry.odom_frame
+        return (odom, self.map_frame) if self.pose_source == "tf" else (odom,)
+
+
+@dataclass
+class Run:
+    """The path being followed."""
+
+    path: CheckedPath
+    tracker: Any
+    folder: Any
+    name: str
+    fsm: str | None = None
+    t: float = 0.0
+    stop_reason: str | None = None  # why it was told to stop (cancelled)
+
+
+@dataclass
+class Status:
+    state: str = IDLE
+    reason: str = ""
+    fsm: str | None = None
+    path_stamp: float | None = None
+    frame: str | None = None
+    progress: float | None = None
+    duration: float | None = None
+    errors: dict | None = None
+    run_folder: str | None = None
+    paths: dict = field(default_factory=lambda: {s: 0 for s in (ACCEPTED, SUCCEEDED, FAILED, REJECTED, CANCELLED)})
+
+    def as_dict(self) -> dict:
+        def finite(v):
+            return None if isinstance(v, float) and not math.isfinite(v) else v
+
+        return {"state": self.state, "reason": self.reason, "fsm": self.fsm, "path_stamp": finite(self.path_stamp),
+                "frame": self.frame, "progress": finite(self.progress), "duration": finite(self.duration),
+                "errors": self.errors, "run_folder": self.run_folder, "paths": dict(self.paths)}
+
+
+class Server:
+    """The serve loop (see the module's doc). `run` returns whether nothing failed."""
+
+    def __init__(self, *, robot, controller, target: ServedTarget, target_name: str, bus, settings: Settings,
+                 out: Path, solver: str, strict: bool = False, recorder=None, moving: str = "nmpc",
+                 on_status: Callable[[dict], None] | None = None, stamp: Callable[[float], float]):
+        self.robot, self.controller, self.target, self.target_name = robot, controller, target, target_name
+        self.bus, self.settings, self.out, self.solver = bus, settings, Path(out), solver
+        self.strict, self.recorder, self.moving = strict, recorder, moving
+        self.on_status = on_status
+        self.stamp = stamp
+        self.period = 1.0 / robot.control.rate_hz
+        self.status = Status()
+        self.run_: Run | None = None
+        self.pending: CheckedPath | None = None  # accepted by its checks, to start once the robot is at rest
+        self._building: concurrent.futures.Future | None = None
+        self._pool = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="swmrctl-path")
+        self._status_at = -math.inf
+        self._next_step = time.perf_counter()
+        self._beta: np.ndarray | None = None  # the last measured steering (what rest holds)
+        self._pose: np.ndarray | None = None  # the last measured pose, odometry frame
+        self._t = 0.0  # the last measurement's time
+        self._runs = 0
+        self.failed = False
+        self.fault: str | None = None  # a failure of the robot (the loop cannot go on)
+        self.stopped_by: str | None = None  # the signal that ended serve
+
+    # ------------------------------------------------------------------ status
+    def publish(self, force: bool = False, **changes) -> None:
+        # A change of what it does (not of its progress) goes out at once.
+        changed = any(getattr(self.status, k) != v for k, v in changes.items() if k in ("state", "reason", "fsm"))
+        for k, v in changes.items():
+            setattr(self.status, k, v)
+        now = time.monotonic()
+        if force or changed or now - self._status_at >= self.settings.serve.status_period:
+            self._status_at = now
+            status = self.status.as_dict()
+            self.bus.status(status)
+            if self.recorder is not None:
+                self.recorder.status(status)
+            if self.on_status is not None:
+                self.on_status(status)
+
+    def _count(self, state: str) -> None:
+        self.status.paths[state] += 1
+
+    def reject(self, path: PathInput | CheckedPath, reason: str) -> None:
+        self._count(REJECTED)
+        self.publish(force=True, state=REJECTED, reason=reason, path_stamp=path.stamp, frame=path.frame_id,
+                     fsm=None, progress=None, duration=None, errors=None, run_folder=None)
+
+    # ------------------------------------------------------------------ the paths heard
+    def take_paths(self) -> None:
+        for path in self.bus.paths():
+            if path.empty:
+                self._cancel("an empty path was received")
+                continue
+            try:
+                checked = check_path(path, self.settings.frames, self.settings.serve.speed,
+                                     self.settings.serve.angular_speed)
+            except PathRejected as exc:
+                self.reject(path, str(exc))
+                continue
+            if self.run_ is not None or self._building is not None:
+                if self.settings.serve.new_path == "reject":
+                    self.reject(checked, "a path is being followed (hardware.serve.new_path: reject)")
+                    continue
+                self._cancel("replaced by a newer path")
+            self.pending = checked
+
+    def _cancel(self, why: str) -> None:
+        self.pending = None
+        if self._building is not None:
+            self._building.cancel()
+        if self.run_ is not None:
+            self.run_.stop_reason = why
+            self.run_.tracker.request_stop(why)
+            self.publish(force=True, state=STOPPING, reason=why)
+        elif self._building is None:
+            self.publish(force=True, state=IDLE, reason=f"{why}: nothing was being followed")
+
+    # ------------------------------------------------------------------ the loop
+    def run(self) -> bool:
+        """Serve until a stop signal (or a failure of the robot); returns whether nothing failed."""
+        self.publish(force=True, state=IDLE, reason="waiting for a path")
+        try:
+            while True:
+                self._hold_step()
+                if self._building is not None and self._building.done():
+                    self._start_built()
+                elif self.pending is not None and self._building is None:
+                    self._build(self.pending)
+        except KeyboardInterrupt as exc:
+            self.stopped_by = str(exc) or "SIGINT"
+            self._rest()
+        except Exception as exc:  # the robot, in the loop between paths: it is brought to rest
+            self.fault = f"{type(exc).__name__}: {exc}" if not str(exc) else str(exc)
+            self.failed = True
+            self._rest()
+        finally:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+        end = (f"serve ended ({self.stopped_by})" if self.fault is None
+               else f"serve ended: {self.fault}; the robot was brought to rest")
+        self.publish(force=True, state=IDLE, reason=end, fsm=None, progress=None)
+        return not self.failed
+
+    def _rest(self) -> None:
+        if self._beta is not None:
+            try:
+                self.target.bring_to_rest(self._beta)
+            except Exception:
+                pass
+
+    def _hold_step(self) -> None:
+        """One control period at rest: measure (the watchdogs), command rest, hear the topics, on the grid."""
+        meas = self.target.measure()
+        self._beta, self._pose, self._t = meas.beta, meas.pose, meas.t
+        self.target.command(WheelCommand.rest(meas.beta))
+        if self.recorder is not None:
+            self.recorder.rest_step(meas, self.stamp(meas.t))
+        self.take_paths()
+        self.publish()
+        now = time.perf_counter()
+        self._next_step = max(self._next_step + self.period, now - self.period)
+        time.sleep(max(0.0, self._next_step - now))
+
+    # ------------------------------------------------------------------ one path
+    def _build(self, path: CheckedPath) -> None:
+        """Start making the path's tracker (in a thread: the loop holds the robot meanwhile)."""
+        self.pending = None
+        pose = self._pose
+        if path.frame_id == self.settings.map_frame and self.settings.pose_source == "tf":
+            transform = self.target.map_pose()
+            if transform is None:
+                self.reject(path, f"no {self.settings.map_frame} -> {self.settings.odometry.odom_frame} transform "
+                                  f"within hardware.tf_timeout {self.settings.tf_timeout:g} s: the path's frame "
+                                  "cannot be related to the robot")
+                return
+            pose = compose(transform, pose)
+        problem = start_problem(path.poses[0], pose, self.settings.serve.start_distance,
+                                self.settings.serve.start_angle)
+        if problem is not None:
+            self.reject(path, problem)
+            return
+        self._runs += 1
+        self._building = self._pool.submit(self._make_run, path, self._runs)
+
+    def _make_run(self, path: CheckedPath, k: int) -> tuple | str:
+        """The run of a path: its trajectory file and samples, its reference and tracker, its run folder; or why
+        it cannot be followed."""
+        from ..config import ConfigError, trajectory_from_dict
+        from ..run_folder import safe_name
+        from ..trajectory import build_reference
+        from .stops import StoppableTracker
+
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        name = f"path-{k:04d}"
+        staging = Path(tempfile.mkdtemp(prefix=".staging-", dir=self.out))
+        try:
+            _, data = path.write(staging, name)
+            import yaml
+
+            trajectory_file = staging / "trajectory.yaml"
+            trajectory_file.write_text(yaml.safe_dump(data, sort_keys=False))
+            traj = trajectory_from_dict(data, source=str(trajectory_file), base_dir=staging)
+            reference = build_reference(traj)
+            tracker = StoppableTracker(self.controller, reference, moving=self.moving)
+            if self.strict:
+                from .limits import beyond_limits
+
+                problem = beyond_limits(reference, self.robot)
+                if problem is not None:
+                    shutil.rmtree(staging, ignore_errors=True)
+                    return f"{problem} (--strict)"
+        except ConfigError as exc:
+            shutil.rmtree(staging, ignore_errors=True)
+            return f"the path cannot be followed: {exc}"
+        from .observed import ObservedFolder
+
+        folder = ObservedFolder(self.out / f"{stamp}-{name}-{safe_name(self.robot.name)}", self)
+        folder.check()
+        folder.staging = staging
+        return Run(path, tracker, folder, name), traj, reference
+
+    def _start_built(self) -> None:
+        future, self._building = self._building, None
+        if future.cancelled():
+            return
+        try:
+            made = future.result()
+        except Exception as exc:  # noqa: BLE001 - a path we could not turn into a run: rejected, serve goes on
+            self.status.paths[REJECTED] += 1
+            self.publish(force=True, state=REJECTED, reason=f"{type(exc).__name__} while preparing the path: {exc}")
+            return
+        if isinstance(made, str):
+            self._reject_reason(made)
+            return
+        if self.pending is not None:  # a newer path came while this one was made: it replaces it
+            shutil.rmtree(made[0].folder.staging, ignore_errors=True)
+            made[0].folder.abandon()
+            self._count(CANCELLED)
+            self.publish(force=True, state=CANCELLED, reason="replaced by a newer path before it started")
+            return
+        self._follow(*made)
+
+    def _reject_reason(self, reason: str) -> None:
+        self._count(REJECTED)
+        self.publish(force=True, state=REJECTED, reason=reason, fsm=None, progress=None, errors=None,
+                     run_folder=None)
+
+    def _follow(self, run: Run, traj, reference) -> None:
+        from ..app import Scenario, run_into
+
+        path = run.path
+        self.run_ = run
+        self.target.in_map = path.frame_id == self.settings.map_frame and self.settings.pose_source == "tf"
+        self._count(ACCEPTED)
+        self.publish(force=True, state=ACCEPTED, reason="", path_stamp=path.stamp, frame=path.frame_id,
+                     fsm=None, progress=0.0, duration=reference.duration, errors=None,
+                     run_folder=str(run.folder.path))
+        if self.recorder is not None:
+            self.recorder.map_frame = self.settings.map_frame
+            self.recorder.begin(run.folder.path, reference, path.frame_id)
+        self.publish_reference(reference, path.frame_id, self._t)
+        scenario = Scenario(self.robot, traj, reference, self.controller, run.tracker, self._pose, self._beta)
+        state, reason, summary = SUCCEEDED, "", None
+        try:
+            _, summary = run_into(run.folder, scenario, self.target, self.solver, self.target_name,
+                                  progress=self._on_step)
+        except Interrupted as exc:
+            state, reason = CANCELLED, str(exc)
+            summary = run.folder.summary
+            self.stopped_by = "interrupted"
+        except RunFailed as exc:
+            state, reason = FAILED, str(exc)
+            summary = run.folder.summary
+        finally:
+            self.target.in_map = False
+            self.run_ = None
+            shutil.rmtree(run.folder.staging, ignore_errors=True)
+            if self.recorder is not None:
+                self.recorder.end()
+        if state == SUCCEEDED:
+            if run.stop_reason is not None:
+                state, reason = CANCELLED, run.stop_reason
+            elif not summary["result"]["ok"]:
+                state, reason = FAILED, "the path was not tracked: " + "; ".join(summary["result"]["reasons"])
+        if state == FAILED:
+            self.failed = True
+        self._count(state)
+        self.publish(force=True, state=state, reason=reason, fsm=State.READY.value,
+                     errors=None if summary is None else final_errors(summary),
+                     progress=self.status.progress)
+        if self.stopped_by is not None:
+            raise KeyboardInterrupt(self.stopped_by)
+
+    def observe_step(self, row) -> None:
+        """Every control step of a run, as log.csv has it: the reference pose and the NMPC's plan out, into the bag."""
+        from hw.ros_streams import path_message, pose_message
+        from hw.ros_types import Time
+
+        from .observed import plan_poses
+
+        run = self.run_
+        stamp = Time.from_seconds(self.stamp(row.t))
+        frame = run.path.frame_id
+        reference_pose = pose_message(row.info.ref_pose, stamp, frame)
+        poses, times = plan_poses(run.tracker, row.t)
+        plan = path_message(poses, np.array([self.stamp(t) for t in times]), stamp, frame)
+        self.bus.reference_pose(reference_pose)
+        self.bus.plan(plan)
+        if self.recorder is not None:
+            self.recorder.step(row, self.stamp(row.t), reference_pose=reference_pose, plan=plan)
+
+    def publish_reference(self, reference, frame: str, t0: float) -> None:
+        """The timed reference of the run as a nav_msgs/Path (transient local): every 0.1 s, at most 2000 poses."""
+        from hw.ros_streams import path_message
+        from hw.ros_types import Time
+
+        times = np.linspace(0.0, reference.duration, int(min(2000, max(2, reference.duration / 0.1 + 1))))
+        poses = reference.sample(times)[0]
+        msg = path_message(poses, np.array([self.stamp(t0 + t) for t in times]), Time.from_seconds(self.stamp(t0)),
+                           frame)
+        self.bus.reference(msg)
+        if self.recorder is not None:
+            self.recorder.reference(msg, self.stamp(t0))
+
+    def _on_step(self, t: float, state: State) -> None:
+        """After every control step of a run: hear the topics, say what the run does."""
+        run = self.run_
+        tr = run.tracker
+        self.take_paths()
+        tau = tr.reference_time(t)
+        duration = tr.ref.duration
+        progress = min(1.0, max(0.0, tau / duration)) if duration > 0 else None
+        what = STOPPING if (state == State.STOPPING or run.stop_reason is not None) else MOVING
+        if state in (State.NOICR, State.READY) and tr.t_start is None:
+            what = ACCEPTED
+        elif tr.finished:
+            what = STOPPING
+        self.publish(state=what, fsm=state.value, progress=None if progress is None else round(progress, 3),
+                     reason=run.stop_reason or "")
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=False, cancel_futures=True)
+
+
+def final_errors(summary: dict) -> dict | None:
+    """The run's final errors for the status: the pose fed to the controller against the path's final pose
+    [m, rad] (and the true pose's on a simulator)."""
+    from ..log_schema import FINAL_TRUE
+
+    if "final" not in summary:
+        return None
+    errors = {"e_p": summary["final"]["e_p"], "e_theta": summary["final"]["e_theta"]}
+    if FINAL_TRUE in summary:
+        errors["e_p_true"], errors["e_theta_true"] = summary[FINAL_TRUE]["e_p"], summary[FINAL_TRUE]["e_theta"]
+    return {k: (None if not math.isfinite(v) else float(v)) for k, v in errors.items()}
