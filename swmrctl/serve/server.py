@@ -175,6 +175,7 @@ class Status:
     duration: float | None = None
     errors: dict | None = None
     run_folder: str | None = None
+    pose: list | None = None  # the robot's pose: the one fed to the controller (in the path's frame), else odometry
     paths: dict = field(default_factory=lambda: {s: 0 for s in (ACCEPTED, SUCCEEDED, FAILED, REJECTED, CANCELLED)})
 
     def as_dict(self) -> dict:
@@ -183,7 +184,7 @@ class Status:
 
         return {"state": self.state, "reason": self.reason, "fsm": self.fsm, "path_stamp": finite(self.path_stamp),
                 "frame": self.frame, "progress": finite(self.progress), "duration": finite(self.duration),
-                "errors": self.errors, "run_folder": self.run_folder, "paths": dict(self.paths)}
+                "errors": self.errors, "run_folder": self.run_folder, "pose": self.pose, "paths": dict(self.paths)}
 
 
 class Server:
@@ -270,8 +271,9 @@ class Server:
     # ------------------------------------------------------------------ the loop
     def run(self) -> bool:
         """Serve until a stop signal (or a failure of the robot); returns whether nothing failed."""
-        self.publish(force=True, state=IDLE, reason="waiting for a path")
         try:
+            self._hold_step()
+            self.publish(force=True, state=IDLE, reason="waiting for a path")
             while True:
                 self._hold_step()
                 if self._building is not None and self._building.done():
@@ -303,6 +305,7 @@ class Server:
         """One control period at rest: measure (the watchdogs), command rest, hear the topics, on the grid."""
         meas = self.target.measure()
         self._beta, self._pose, self._t = meas.beta, meas.pose, meas.t
+        self.status.pose = [round(float(v), 4) for v in meas.pose]
         self.target.command(WheelCommand.rest(meas.beta))
         if self.recorder is not None:
             self.recorder.rest_step(meas, self.stamp(meas.t))
@@ -450,6 +453,7 @@ class Server:
         from .observed import plan_poses
 
         run = self.run_
+        self.status.pose = [round(float(v), 4) for v in row.info.chi[:3]]
         stamp = Time.from_seconds(self.stamp(row.t))
         frame = run.path.frame_id
         reference_pose = pose_message(row.info.ref_pose, stamp, frame)

@@ -1,0 +1,258 @@
+"""`swmrctl serve`: the path checks, the tracker that can be told to stop, and the process itself on loopback DDS
+(its own domain and namespace per test) following, rejecting, cancelling and replacing paths on the simulator,
+the fake MPO-700 drive and the fake ros2_control base. Real time on a busy machine: generous timeouts, outcomes
+asserted, never timings."""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+
+import numpy as np
+import pytest
+
+from swmrctl.serve.paths import PathInput, PathRejected, check_path, start_problem
+
+FRAMES = ("odom",)
+
+
+def path_input(poses, times=None, frame="odom", quaternions=None) -> PathInput:
+    poses = np.asarray(poses, float).reshape(-1, 3)
+    m = len(poses)
+    q = np.column_stack([np.zeros((m, 2)), np.sin(poses[:, 2] / 2), np.cos(poses[:, 2] / 2)])
+    return PathInput(frame, 0.0, np.zeros(m) if times is None else np.asarray(times, float),
+                     np.column_stack([poses[:, :2], np.zeros(m)]), q if quaternions is None else np.asarray(quaternions))
+
+
+LINE = [[0.1 * k, 0.0, 0.0] for k in range(11)]
+
+
+@pytest.mark.parametrize("make,reason", [
+    (lambda: path_input([[0, 0, 0]]), "one pose"),
+    (lambda: path_input([[0, 0, 0], [float("nan"), 0, 0]]), "pose 1 has a value that is not finite"),
+    (lambda: path_input(LINE, times=[0, 1, 2, 3, 2.5, 5, 6, 7, 8, 9, 10]), "pose 4 is stamped"),
+    (lambda: path_input(LINE, times=[0, 1, 1, 2, 3, 4, 5, 6, 7, 8, 9]), "must increase strictly"),
+    (lambda: path_input(LINE, frame="map"), "unknown frame 'map'"),
+    (lambda: path_input(LINE, quaternions=np.zeros((11, 4))), "zero quaternion"),
+    (lambda: path_input([[1, 1, 0]] * 5), "every pose of the path is the same"),
+    (lambda: path_input([[0, 0, 0], [2e4, 0, 0]]), "x and y must be in"),
+])
+def test_a_bad_path_is_rejected_with_its_reason(make, reason):
+    with pytest.raises(PathRejected, match=reason):
+        check_path(make(), FRAMES, 0.3, 0.5)
+
+
+def test_a_geometric_path_is_timed_at_the_serve_speed():
+    checked = check_path(path_input(LINE), FRAMES, 0.25, 0.5)
+    assert not checked.timed
+    # 1 m at 0.25 m/s: 4 s of cruise, and the smooth profile's ramps (duration / 4 each) on top.
+    assert checked.duration == pytest.approx(4.0 * 4 / 3)
+    assert checked.times[-1] == pytest.approx(4.0) and np.all(np.diff(checked.times) > 0)
+    # A turn on the spot is timed by the angular speed.
+    turn = check_path(path_input([[0, 0, 0], [0, 0, 1.0], [0, 0, 2.0]]), FRAMES, 0.25, 0.5)
+    assert turn.times[-1] == pytest.approx(4.0) and len(turn.times) >= 4  # made up to the CSV's four rows
+
+
+def test_a_timed_path_keeps_its_times_from_its_first_pose():
+    checked = check_path(path_input(LINE, times=1000.0 + np.arange(11) * 0.5), FRAMES, 0.3, 0.5)
+    assert checked.timed and checked.duration == pytest.approx(5.0)
+    np.testing.assert_allclose(checked.times, np.arange(11) * 0.5)
+    # Its trajectory file is a samples path with its own times (no timing), read back as the track's are.
+    assert checked.trajectory("p", "path.csv") == {"name": "p", "path": {"type": "samples", "file": "path.csv"}}
+
+
+def test_headings_come_from_quaternions_of_any_norm_and_tilt():
+    q = np.array([[0, 0, math.sin(0.4), math.cos(0.4)]] * 11) * 3.0  # not normalised: yaw 0.8 all the same
+    checked = check_path(path_input(LINE, quaternions=q), FRAMES, 0.3, 0.5)
+    np.testing.assert_allclose(checked.poses[:, 2], 0.8)
+
+
+def test_start_tolerance():
+    assert start_problem(np.array([0.05, 0.0, 0.1]), np.zeros(3), 0.1, 0.2) is None
+    assert "does not start at the robot" in start_problem(np.array([0.5, 0.0, 0.0]), np.zeros(3), 0.1, 0.2)
+    assert start_problem(np.array([0.0, 0.0, 2 * math.pi]), np.zeros(3), 0.1, 0.2) is None  # mod 2 pi
+
+
+# ------------------------------------------------------------------------------------ the requested stop
+
+@pytest.mark.parametrize("when", ["Starting", "Moving", "NoICR"])
+def test_a_requested_stop_brings_the_base_to_rest_by_the_stop_planner(when):
+    """Told to stop in Moving (or Starting), the tracker stops along the ICR of the moment within the drives'
+    deceleration bound and the run ends at rest, short of the reference's end, no wheel beyond its limits; told to
+    stop at rest (NoICR) it ends there."""
+    from hw.sim import Simulator
+    from swmrctl.app import build_scenario
+    from swmrctl.interfaces import State
+    from swmrctl.kinematics import WheelKinematics
+    from swmrctl.run import run_loop
+    from swmrctl.serve.stops import StoppableTracker
+
+    scenario = build_scenario("mpo700", "quick-slalom", "clarabel-rti")
+    robot = scenario.robot
+    tracker = StoppableTracker(scenario.controller, scenario.reference)
+    beta = np.zeros(robot.n) + (0.0 if when != "NoICR" else 1.0)  # off the start configuration: NoICR first
+    sim = Simulator(WheelKinematics(robot.positions, robot.caster_offset), robot.bounds, tracker.period,
+                    scenario.start_pose, beta)
+    seen = {"steps": 0}
+
+    def on_step(t, state):
+        seen["steps"] += 1
+        moving_long = state == State.MOVING and tracker.reference_time(t) > 3.0
+        if (state.value == when and (when != "Moving" or moving_long)) and tracker.stop_request is None:
+            seen["at"] = t
+            tracker.request_stop("test")
+
+    log = run_loop(tracker, sim, 120.0, on_step=on_step, keep_rows=True)
+    assert tracker.finished and "at" in seen
+    states = [row.info.state for row in log.rows]
+    assert states[-1] == State.READY
+    after = states[states.index(State(when)) if when != "Moving" else 0:]
+    if when == "NoICR":
+        assert State.STARTING not in states and any("stop requested at rest" in e for _, e in log.events)
+    else:
+        assert State.STOPPING in after and any("stop requested: stopping" in e for _, e in log.events)
+    assert log.violations == 0 and int(np.sum(log.steps["flips"])) == 0
+    assert np.all(log.rows[-1].cmd.drive_velocity == 0.0)
+    if when != "NoICR":  # (NoICR's wheels counter-roll as they steer: the caster offset; the base stays)
+        # Within the deceleration bound: the drive commands change by no more than a_max a period (and a margin).
+        drives = np.array([row.cmd.drive_velocity for row in log.rows])
+        a_max = max(abs(v) for v in robot.bounds.drive_acceleration)
+        assert np.max(np.abs(np.diff(drives, axis=0))) <= a_max * tracker.period * 1.05 + 1e-9
+    final = scenario.reference.final_pose()
+    assert math.hypot(*(sim.pose[:2] - final[:2])) > 0.5  # stopped short of the end
+    if when == "NoICR":
+        np.testing.assert_allclose(sim.pose, scenario.start_pose, atol=1e-9)  # the base never moved
+
+
+# ------------------------------------------------------------------------------- the process, on the simulator
+
+def robot_file(tmp_path, name="mpo700", **hardware) -> str:
+    """A copy of a shipped robot file with `hardware` keys changed (serve={...}, pose_source=...)."""
+    import yaml
+
+    from swmrctl.config import load_robot
+
+    source = load_robot(name).source
+    data = yaml.safe_load(open(source).read())
+    for key, value in hardware.items():
+        if isinstance(value, dict):
+            data["hardware"].setdefault(key, {}).update(value)
+        else:
+            data["hardware"][key] = value
+    path = tmp_path / f"{name}-serve.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return str(path)
+
+
+@pytest.fixture
+def bus(tmp_path):
+    pytest.importorskip("cyclonedds")
+    from serve_bus import bus_for
+
+    b = bus_for(tmp_path)
+    yield b
+    b.close()
+
+
+def test_serve_rejects_bad_paths_follows_good_ones_and_ends_on_sigterm(bus):
+    """On the simulator: every kind of bad path is rejected with its reason while the robot stays at rest; a
+    geometric path, then a timed one from where the first ended, are followed into run folders of their own (the
+    status, the plan, the reference pose and the late-subscribed reference heard); SIGTERM ends serve, exit 0."""
+    from cyclonedds.sub import DataReader
+    from serve_bus import LATE_QOS, SERVE_TOPICS, Serve, arc_path, pose_stamped
+
+    from hw.ros_types import Header, Path as PathMsg, Time
+
+    serve = Serve(bus)
+    idle = serve.statuses()[0]
+    assert idle["state"] == "idle" and idle["pose"] == [0.0, 0.0, 0.0]
+    good = arc_path()
+    bad = {
+        "one pose": PathMsg(Header(Time(), "odom"), good.poses[:1]),
+        "not finite": PathMsg(Header(Time(), "odom"), [*good.poses[:3], pose_stamped(float("nan"), 0, 0, None, "odom")]),
+        "must increase strictly": arc_path(duration=5.0).__class__(
+            Header(Time(), "odom"), [pose_stamped(0.1 * k, 0, 0, t, "odom") for k, t in enumerate([3, 1, 2, 4])]),
+        "unknown frame 'map'": arc_path(frame="map"),
+        "does not start at the robot": arc_path(start=(2.0, 0.0, 0.0)),
+    }
+    for reason, path in bad.items():
+        status = serve.outcome(serve.send(path))
+        assert status["state"] == "rejected" and reason in status["reason"], status
+        assert status["pose"] == [0.0, 0.0, 0.0]  # the robot stayed at rest
+    assert serve.run_folders() == []
+
+    status = serve.outcome(serve.send(good))
+    assert status["state"] == "succeeded", status
+    assert status["errors"]["e_p"] < 0.05 and status["errors"]["e_p_true"] < 0.05, status
+    heard = [s["state"] for s in serve.statuses()]
+    assert "accepted" in heard and "moving" in heard and "stopping" in heard
+    [run] = serve.run_folders()
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["result"]["ok"] and summary["serve"]["timed"] is False and summary["serve"]["frame"] == "odom"
+    assert summary["target"] == "sim" and (run / "log.csv").exists() and (run / "path.csv").exists()
+    assert status["run_folder"] == str(run)
+    # The plan: the NMPC's predicted poses while it moved (N+1 of them, dt apart), empty outside Moving.
+    plans = [m for _, m in serve.plan.messages]
+    full = [p for p in plans if p.poses]
+    assert full and len({len(p.poses) for p in full}) == 1 and len(full[0].poses) > 5
+    assert all(p.header.frame_id == "odom" for p in plans)
+    poses = [m for _, m in serve.reference_pose.messages]
+    end = good.poses[-1].pose.position
+    assert math.hypot(poses[-1].pose.position.x - end.x, poses[-1].pose.position.y - end.y) < 1e-3
+    # The reference, to a subscriber that comes after it was published (transient local).
+    late = DataReader(bus.participant, bus.topic(SERVE_TOPICS["reference"], PathMsg), qos=LATE_QOS)
+    from serve_bus import wait_for
+
+    got: list = []
+    wait_for(lambda: got.extend(m for m in late.take(N=10) if isinstance(m, PathMsg)) or got, 30)
+    reference = got[-1]
+    assert len(reference.poses) > 10 and reference.header.frame_id == "odom"
+    assert math.hypot(reference.poses[-1].pose.position.x - end.x, reference.poses[-1].pose.position.y - end.y) < 1e-6
+
+    # A timed path from where the robot rests now.
+    x, y, theta = serve.statuses()[-1]["pose"]
+    status = serve.outcome(serve.send(arc_path(0.6, 0.1, start=(x, y, theta), duration=6.0)))
+    assert status["state"] == "succeeded", status
+    assert len(serve.run_folders()) == 2
+    last = json.loads((serve.run_folders()[-1] / "summary.json").read_text())
+    assert last["serve"]["timed"] is True
+    assert serve.stop(signal.SIGTERM) == 0, bus.output("serve")
+    assert serve.statuses()[-1]["state"] == "idle" and "SIGTERM" in serve.statuses()[-1]["reason"]
+    assert serve.statuses()[-1]["paths"] == {"accepted": 2, "succeeded": 2, "failed": 0, "rejected": 5,
+                                             "cancelled": 0}
+    assert "Traceback" not in bus.output("serve")
+
+
+def test_serve_cancels_on_an_empty_path_and_replaces_a_path_by_a_newer_one(bus):
+    """An empty path stops the path being followed (cancelled, the robot at rest short of its end); a new path
+    while one is followed brings that one to rest, then starts from there."""
+    from serve_bus import Serve, arc_path, wait_for
+
+    from hw.ros_types import Header, Path as PathMsg, Time
+
+    serve = Serve(bus, "--robot", robot_file(bus.tmp, serve={"start_distance": 2.0, "start_angle": 1.0}))
+    long = arc_path(3.0, 0.3)
+    since = serve.send(long)
+    first = serve.sent
+    wait_for(lambda: any(s["state"] == "moving" and (s["progress"] or 0) > 0.2 for s in serve.statuses()[since:]))
+    status = serve.outcome(serve.send(PathMsg(Header(Time(), "odom"), [])), stamp=first)
+    assert status["state"] == "cancelled" and "empty path" in status["reason"], status
+    assert status["errors"]["e_p"] > 0.5  # stopped short of the end
+    [first] = serve.run_folders()
+    assert json.loads((first / "summary.json").read_text())["serve"]["stopped_by"] == "an empty path was received"
+
+    # Replaced: the second path starts where the first comes to rest (within the robot file's 2 m).
+    x, y, theta = serve.statuses()[-1]["pose"]
+    since = serve.send(arc_path(3.0, -0.3, start=(x, y, theta)))
+    second = serve.sent
+    wait_for(lambda: any(s["state"] == "moving" and (s["progress"] or 0) > 0.2 for s in serve.statuses()[since:]))
+    x, y, theta = serve.statuses()[-1]["pose"]
+    newer = arc_path(0.8, 0.1, start=(x, y, theta))
+    since = serve.send(newer)
+    replaced = serve.outcome(since, stamp=second)
+    assert replaced["state"] == "cancelled" and "replaced by a newer path" in replaced["reason"], replaced
+    status = serve.outcome(since, states=("succeeded", "failed", "rejected"))
+    assert status["state"] == "succeeded", status
+    assert len(serve.run_folders()) == 3
+    assert serve.stop(signal.SIGINT) == 0, bus.output("serve")
