@@ -15,11 +15,13 @@ from pathlib import Path
 
 from dds_bus import Bus, wait_until  # noqa: F401  (sets CYCLONEDDS_URI first)
 from cyclonedds.core import Policy, Qos
+from cyclonedds.sub import DataReader
 
 from hw.ros_types import Header, Path as PathMsg, Point, Pose, PoseStamped, Quaternion, String, Time
 from swmrctl.config import load_robot
 
 # A late subscriber of the reference: transient local, as a ROS one would ask for it.
+RECENT_QOS = Qos(Policy.Reliability.Reliable(0), Policy.Durability.Volatile, Policy.History.KeepLast(5))
 LATE_QOS = Qos(Policy.Reliability.Reliable(0), Policy.Durability.TransientLocal, Policy.History.KeepAll)
 STAMPS = itertools.count(1)  # every path a header stamp of its own: its statuses name it
 SERVE_TOPICS = {"path": "swmrctl/path", "status": "swmrctl/status", "reference": "swmrctl/reference",
@@ -58,11 +60,21 @@ class Serve:
                                  str(self.out), *args)
         self.paths = bus.writer(SERVE_TOPICS["path"], PathMsg)
         self.status = bus.spy(SERVE_TOPICS["status"], String)
-        self.plan = bus.spy(SERVE_TOPICS["plan"], PathMsg)
-        self.reference_pose = bus.spy(SERVE_TOPICS["reference_pose"], PoseStamped)
+        # The plan and the reference pose come every control step: their readers keep the last few only, and are
+        # asked (plans, reference_poses) rather than spied on, not to load the machine the loop runs on.
+        self._plan = DataReader(bus.participant, bus.topic(SERVE_TOPICS["plan"], PathMsg), qos=RECENT_QOS)
+        self._reference_pose = DataReader(bus.participant, bus.topic(SERVE_TOPICS["reference_pose"], PoseStamped),
+                                          qos=RECENT_QOS)
         wait_until(lambda: self.statuses() or self.process.poll() is not None, 120)
         assert self.process.poll() is None, bus.output("serve")
         wait_until(lambda: self.paths.get_matched_subscriptions(), 30)
+
+    def plans(self) -> list[PathMsg]:
+        """The last plans received (a few)."""
+        return [m for m in self._plan.read(N=10) if isinstance(m, PathMsg)]
+
+    def reference_poses(self) -> list[PoseStamped]:
+        return [m for m in self._reference_pose.read(N=10) if isinstance(m, PoseStamped)]
 
     def statuses(self) -> list[dict]:
         return [json.loads(m.data) for _, m in list(self.status.messages)]

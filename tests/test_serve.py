@@ -182,7 +182,13 @@ def test_serve_rejects_bad_paths_follows_good_ones_and_ends_on_sigterm(bus):
         assert status["pose"] == [0.0, 0.0, 0.0]  # the robot stayed at rest
     assert serve.run_folders() == []
 
-    status = serve.outcome(serve.send(good))
+    since = serve.send(good)
+    from serve_bus import wait_for
+
+    wait_for(lambda: any(s["state"] == "moving" and (s["progress"] or 0) > 0.3 for s in serve.statuses()[since:]))
+    # The plan: the NMPC's predicted poses while it moves (N+1 of them, dt apart, from about now on).
+    moving_plans = serve.plans()
+    status = serve.outcome(since)
     assert status["state"] == "succeeded", status
     assert status["errors"]["e_p"] < 0.05 and status["errors"]["e_p_true"] < 0.05, status
     heard = [s["state"] for s in serve.statuses()]
@@ -192,18 +198,16 @@ def test_serve_rejects_bad_paths_follows_good_ones_and_ends_on_sigterm(bus):
     assert summary["result"]["ok"] and summary["serve"]["timed"] is False and summary["serve"]["frame"] == "odom"
     assert summary["target"] == "sim" and (run / "log.csv").exists() and (run / "path.csv").exists()
     assert status["run_folder"] == str(run)
-    # The plan: the NMPC's predicted poses while it moved (N+1 of them, dt apart), empty outside Moving.
-    plans = [m for _, m in serve.plan.messages]
-    full = [p for p in plans if p.poses]
+    full = [p for p in moving_plans if p.poses]
     assert full and len({len(p.poses) for p in full}) == 1 and len(full[0].poses) > 5
-    assert all(p.header.frame_id == "odom" for p in plans)
-    poses = [m for _, m in serve.reference_pose.messages]
+    stamps = [p.header.stamp.seconds() for p in full[-1].poses]
+    assert np.all(np.diff(stamps) > 0) and full[-1].header.frame_id == "odom"
+    assert all(not p.poses for p in serve.plans())  # at rest, after Moving: no plan
+    poses = serve.reference_poses()
     end = good.poses[-1].pose.position
     assert math.hypot(poses[-1].pose.position.x - end.x, poses[-1].pose.position.y - end.y) < 1e-3
     # The reference, to a subscriber that comes after it was published (transient local).
     late = DataReader(bus.participant, bus.topic(SERVE_TOPICS["reference"], PathMsg), qos=LATE_QOS)
-    from serve_bus import wait_for
-
     got: list = []
     wait_for(lambda: got.extend(m for m in late.take(N=10) if isinstance(m, PathMsg)) or got, 30)
     reference = got[-1]
@@ -256,3 +260,45 @@ def test_serve_cancels_on_an_empty_path_and_replaces_a_path_by_a_newer_one(bus):
     assert status["state"] == "succeeded", status
     assert len(serve.run_folders()) == 3
     assert serve.stop(signal.SIGINT) == 0, bus.output("serve")
+
+
+# ------------------------------------------------------------------------------- the process, on a ROS robot
+
+@pytest.mark.parametrize("target,robot,fake", [("mpo700", "mpo700", "fake_drive"),
+                                               ("ros2-control", "swerve3", "fake_ros2_control")])
+def test_serve_drives_a_ros_robot(tmp_path, target, robot, fake):
+    """serve against the fake MPO-700 drive and the fake ros2_control base (their own processes): it holds the
+    robot at rest (the drives get zero), follows a path to its end, and ends on SIGTERM with the drives at zero."""
+    pytest.importorskip("cyclonedds")
+    from serve_bus import Serve, arc_path, bus_for
+
+    from hw.ros_types import Float64MultiArray, JointTrajectory, Odometry
+
+    bus = bus_for(tmp_path, robot, target, fake)
+    try:
+        bus.start_fake()
+        if target == "mpo700":
+            commands = bus.spy("joint_trajectory", JointTrajectory)
+            drive = lambda m: list(m.points[0].velocities[0::2])  # noqa: E731
+        else:
+            commands = bus.spy("drive_commands", Float64MultiArray)
+            drive = lambda m: list(m.data)  # noqa: E731
+        odometry = bus.spy("odom", Odometry)
+        serve = Serve(bus, target=target, robot=robot)
+        from serve_bus import wait_for
+
+        wait_for(lambda: len(commands.messages) > 20)
+        assert all(v == 0.0 for _, m in commands.messages for v in drive(m))  # at rest while idle
+        status = serve.outcome(serve.send(arc_path(0.8, 0.15)))
+        assert status["state"] == "succeeded", status
+        assert status["errors"]["e_p"] < 0.05 and "e_p_true" not in status["errors"]
+        assert any(abs(v) > 0.05 for _, m in commands.messages for v in drive(m))  # it moved
+        [run] = serve.run_folders()
+        summary = json.loads((run / "summary.json").read_text())
+        assert summary["target"] == target and summary["result"]["ok"], summary["result"]
+        assert odometry.messages and odometry.messages[-1][1].pose.pose.position.x > 0.7
+        assert serve.stop(signal.SIGTERM) == 0, bus.output("serve")
+        assert all(v == 0.0 for v in drive(commands.messages[-1][1]))
+        assert "Traceback" not in bus.output("serve")
+    finally:
+        bus.close()

@@ -55,6 +55,7 @@ class CheckedPath:
     times: np.ndarray  # (m,) from 0: the path's own (timed) or swmrctl's (geometric)
     timed: bool
     duration: float  # s: the reference's duration
+    ramp: float = 0.0  # s: a geometric path's smooth start and end
 
     def samples_csv(self) -> str:
         rows = ["t,x,y,theta"] + [",".join(repr(float(v)) for v in (t, *pose))
@@ -66,7 +67,7 @@ class CheckedPath:
         data = {"name": name, "path": {"type": "samples", "file": samples_file}}
         if not self.timed:
             data["timing"] = ({"profile": "fastest"} if FASTEST_GEOMETRIC_TIMING
-                              else {"duration": self.duration, "profile": "smooth"})
+                              else {"duration": self.duration, "profile": "smooth", "ramp": self.ramp})
         return data
 
     def write(self, folder: FilePath, name: str) -> tuple[FilePath, dict]:
@@ -82,9 +83,11 @@ def yaw(q: np.ndarray) -> np.ndarray:
     return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
-def check_path(path: PathInput, frames: tuple[str, ...], speed: float, angular_speed: float) -> CheckedPath:
+def check_path(path: PathInput, frames: tuple[str, ...], speed: float, angular_speed: float,
+               acceleration: float = math.inf) -> CheckedPath:
     """The path, checked (PathRejected otherwise): frame among `frames`, at least two finite poses, stamps
-    strictly increasing (timed) or all equal (geometric, timed at `speed` m/s and `angular_speed` rad/s)."""
+    strictly increasing (timed) or all equal (geometric: timed at `speed` m/s and `angular_speed` rad/s, its
+    ramps long enough that the path's own acceleration stays within half of `acceleration` m/s^2)."""
     m = len(path.times)
     if m == 1:
         raise PathRejected("the path has one pose: a path needs two or more (an empty path stops the robot)")
@@ -104,7 +107,7 @@ def check_path(path: PathInput, frames: tuple[str, ...], speed: float, angular_s
     if np.all(steps > 0):
         return _timed(path, poses)
     if np.all(steps == 0):
-        return _geometric(path, poses, speed, angular_speed)
+        return _geometric(path, poses, speed, angular_speed, acceleration)
     k = int(np.flatnonzero(steps <= 0)[0]) + 1
     raise PathRejected(f"the poses' stamps must increase strictly (a timed path) or all be equal (a geometric "
                        f"path); pose {k} is stamped {path.times[k]:.9g} s after {path.times[k - 1]:.9g} s")
@@ -121,7 +124,8 @@ def _timed(path: PathInput, poses: np.ndarray) -> CheckedPath:
     return CheckedPath(path.frame_id, path.stamp, poses, times, True, duration)
 
 
-def _geometric(path: PathInput, poses: np.ndarray, speed: float, angular_speed: float) -> CheckedPath:
+def _geometric(path: PathInput, poses: np.ndarray, speed: float, angular_speed: float,
+               acceleration: float) -> CheckedPath:
     theta = np.unwrap(poses[:, 2])
     poses = np.column_stack([poses[:, :2], theta])
     # Consecutive copies of one pose are one pose.
@@ -135,12 +139,15 @@ def _geometric(path: PathInput, poses: np.ndarray, speed: float, angular_speed: 
                          np.abs(np.diff(poses[:, 2])) / angular_speed)
     times = np.r_[0.0, np.cumsum(segment)]
     cruise = float(times[-1])
-    # The smooth profile's ramps (min(3 s, duration/4)) take the time they add: at cruise speed in between.
-    duration = cruise + 3.0 if cruise >= 9.0 else cruise * 4.0 / 3.0
+    # The smooth profile's ramps take the time they add (at cruise speed in between): the trajectory file's
+    # default min(3 s, duration/4), or longer, so that its peak acceleration (1.5 speed / ramp) is at most half
+    # the drives' bound; a path too short to reach its cruise speed is two ramps.
+    ramp = max(3.0 if cruise >= 9.0 else cruise / 3.0, 3.0 * speed / acceleration)
+    duration = max(cruise + ramp, 2.0 * ramp)
     if duration not in DURATION:
         raise PathRejected(f"the path takes {duration:g} s at hardware.serve.speed {speed:g} m/s, not in {DURATION}")
     times, poses = _at_least(MIN_SAMPLES, times, poses)
-    return CheckedPath(path.frame_id, path.stamp, poses, times, False, duration)
+    return CheckedPath(path.frame_id, path.stamp, poses, times, False, duration, ramp)
 
 
 def _at_least(count: int, times: np.ndarray, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -199,6 +199,8 @@ class Server:
         self.on_status = on_status
         self.stamp = stamp
         self.period = 1.0 / robot.control.rate_hz
+        lo, hi = robot.bounds.drive_acceleration
+        self.acceleration = min(-lo, hi)
         self.status = Status()
         self.run_: Run | None = None
         self.pending: CheckedPath | None = None  # accepted by its checks, to start once the robot is at rest
@@ -246,7 +248,7 @@ class Server:
                 continue
             try:
                 checked = check_path(path, self.settings.frames, self.settings.serve.speed,
-                                     self.settings.serve.angular_speed)
+                                     self.settings.serve.angular_speed, self.acceleration)
             except PathRejected as exc:
                 self.reject(path, str(exc))
                 continue
