@@ -202,7 +202,10 @@ class Bag:
             schema = self.file.schema(name, definition)
             self._channels[topic] = (self.file.channel(topic, schema, {}), name)
         channel, _ = self._channels[topic]
-        self.file.message(channel, int(round(stamp * 1e9)), store.serialize_cdr(to_rosbags(msg, store), name))
+        from hw.ros_types import Time
+
+        at = Time.from_seconds(stamp)  # as the messages' own stamps are made of the same time
+        self.file.message(channel, at.sec * 1_000_000_000 + at.nanosec, store.serialize_cdr(to_rosbags(msg, store), name))
 
     def close(self) -> None:
         self.file.close()
