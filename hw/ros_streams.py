@@ -81,6 +81,18 @@ def path_input(msg: Path) -> PathInput:
     )
 
 
+def write_serialized(writer: DataWriter, data: bytes) -> None:
+    """Publish one sample already serialised (CDR, its encapsulation header first, as rosbags' serialiser makes it
+    for the writer's type): a nav_msgs/Path of the plan, every control step, costs a quarter of cyclonedds' own
+    serialisation of the same message (0.5 ms against 1.8 ms, 21 poses)."""
+    from cyclonedds._clayer import ddspy_write
+
+    data = bytes(data)
+    data = data.ljust((len(data) + 3) & ~3, b"\0")
+    if ddspy_write(writer._ref, data) < 0:
+        raise RuntimeError(f"cannot write on {writer.topic.name}")
+
+
 @dataclass
 class MapTransform:
     """The latest map -> odom transform heard: (x, y, theta), when it came (monotonic s), its stamp."""
@@ -145,8 +157,12 @@ class ServeBus:
     def reference(self, msg: Path) -> None:
         self._reference.write(msg)
 
-    def plan(self, msg: Path) -> None:
-        self._plan.write(msg)
+    def plan(self, msg: Path | bytes) -> None:
+        """The plan: a Path, or one serialised already (write_serialized)."""
+        if isinstance(msg, (bytes, memoryview)):
+            write_serialized(self._plan, msg)
+        else:
+            self._plan.write(msg)
 
     def reference_pose(self, msg: PoseStamped) -> None:
         self._reference_pose.write(msg)

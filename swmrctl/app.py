@@ -44,6 +44,7 @@ class TrackOptions:
     quiet: bool = False  # no progress bar, no table
     controller: str = "nmpc"  # who is in charge in Moving: one of baselines.CONTROLLERS
     without: tuple[str, ...] = ()  # FSM states removed (ablations): starting, stopping
+    record: bool = False  # write run.mcap, a rosbag2 MCAP of the run (swmrctl.bag)
 
 
 TARGETS = ("sim", "mujoco", "mpo700", "ros2-control")
@@ -235,6 +236,14 @@ def track_command(opts: TrackOptions, *, sim: SimOptions, ros: RosOptions,
     ros = _checked_ros_options(opts.target, ros)
     mujoco = _checked_mujoco_options(opts.target, sim, mujoco)
     check_controller(opts.controller, opts.without)
+    if opts.record:
+        import importlib.util
+
+        if importlib.util.find_spec("rosbags") is None:
+            raise BadInput("--record writes a rosbag2 file with the package rosbags; install it with: "
+                           "pip install 'swmrctl[record]'")
+        if ros.dry_run:
+            raise BadInput("--record records a run; a dry run sends nothing and writes no run folder")
     try:
         scenario = build_scenario(opts.robot, opts.trajectory, opts.solver, controller=opts.controller,
                                   without=opts.without)
@@ -255,6 +264,13 @@ def track_command(opts: TrackOptions, *, sim: SimOptions, ros: RosOptions,
         if isinstance(exc, TargetUnavailable):
             raise (BadInput if exc.bad_input else RunFailed)(str(exc)) from exc
         raise
+    observer = None
+    if folder is not None:  # the streams on a ROS target, the bag with --record (swmrctl.serve.track)
+        from .serve.track import observe
+
+        observer, target = observe(scenario, target, opts.target, ros, opts.record)
+        if observer is not None:
+            folder = observer.folder(folder)
     if folder is None:
         try:
             _dry_run(scenario, target)
@@ -270,6 +286,8 @@ def track_command(opts: TrackOptions, *, sim: SimOptions, ros: RosOptions,
             _, summary = _with_progress(folder, scenario, target, opts)
     finally:
         target.close()
+        if observer is not None:
+            observer.close()
     out = folder.path
     if not opts.quiet:
         _show(summary, out)

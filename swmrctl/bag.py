@@ -22,6 +22,7 @@ from __future__ import annotations
 import dataclasses
 import io
 import json
+import math
 import struct
 import time
 from pathlib import Path
@@ -197,6 +198,11 @@ class Bag:
     def write(self, topic: str, msg, stamp: float) -> None:
         store = typestore()
         name = ros_type_name(msg)
+        self.write_cdr(topic, name, store.serialize_cdr(to_rosbags(msg, store), name), stamp)
+
+    def write_cdr(self, topic: str, name: str, data: bytes, stamp: float) -> None:
+        """A message of type `name` (pkg/msg/Name) serialised already (CDR, as rosbags' serialiser makes it)."""
+        store = typestore()
         if topic not in self._channels:
             definition, _ = store.generate_msgdef(name, ros_version=2)
             schema = self.file.schema(name, definition)
@@ -205,10 +211,33 @@ class Bag:
         from hw.ros_types import Time
 
         at = Time.from_seconds(stamp)  # as the messages' own stamps are made of the same time
-        self.file.message(channel, at.sec * 1_000_000_000 + at.nanosec, store.serialize_cdr(to_rosbags(msg, store), name))
+        self.file.message(channel, at.sec * 1_000_000_000 + at.nanosec, data)
 
     def close(self) -> None:
         self.file.close()
+
+
+def path_cdr(poses: np.ndarray, stamps: np.ndarray, stamp: float, frame: str) -> bytes:
+    """A nav_msgs/Path of (m, 3) poses, each stamped with its time [s] (the header at `stamp`), serialised by
+    rosbags (what hw/ros_streams.path_message makes, at a fraction of its cost: the plan, every control step)."""
+    from hw.ros_types import Time
+
+    store = typestore()
+    t = store.types
+    time_, header, point, quaternion, pose, pose_stamped, path = (
+        t["builtin_interfaces/msg/Time"], t["std_msgs/msg/Header"], t["geometry_msgs/msg/Point"],
+        t["geometry_msgs/msg/Quaternion"], t["geometry_msgs/msg/Pose"], t["geometry_msgs/msg/PoseStamped"],
+        t["nav_msgs/msg/Path"])
+
+    def head(seconds: float):
+        at = Time.from_seconds(seconds)
+        return header(time_(at.sec, at.nanosec), frame)
+
+    keep = np.all(np.isfinite(poses), axis=1) & np.isfinite(stamps)
+    msg = path(head(stamp), [
+        pose_stamped(head(s), pose(point(x, y, 0.0), quaternion(0.0, 0.0, math.sin(0.5 * th), math.cos(0.5 * th))))
+        for (x, y, th), s in zip(poses[keep].tolist(), stamps[keep].tolist())])
+    return store.serialize_cdr(msg, "nav_msgs/msg/Path")
 
 
 # ------------------------------------------------------------------------------------------ recording
@@ -339,7 +368,9 @@ class Recorder:
             self.bag.write(topic, msg, stamp)
         if reference_pose is not None:
             self.bag.write(self.streams["reference_pose"], reference_pose, stamp)
-        if plan is not None:
+        if isinstance(plan, (bytes, memoryview)):
+            self.bag.write_cdr(self.streams["plan"], "nav_msgs/msg/Path", plan, stamp)
+        elif plan is not None:
             self.bag.write(self.streams["plan"], plan, stamp)
         if row.true_pose is not None:
             from hw.ros_streams import pose_message

@@ -63,6 +63,7 @@ def track(
                                        "not exist, or be empty (see --force)."),
     force: bool = typer.Option(False, "--force", help="With --out: replace an existing run folder whole."),
     report: bool = typer.Option(False, "--report", help="Write the figures and error table into OUT/report afterwards."),
+    record: bool = typer.Option(False, "--record", help="Also write OUT/run.mcap: the run as a rosbag2 MCAP file (pip install 'swmrctl[record]')."),
     steer_lag: float = typer.Option(0.0, help="sim: time constant of the steering drives in s (0: ideal)."),
     drive_lag: float = typer.Option(0.0, help="sim: time constant of the driving motors in s (0: ideal)."),
     latency: int = typer.Option(0, help="sim, mujoco: command latency in control periods."),
@@ -97,7 +98,8 @@ def track(
     with _exit_status():
         track_command(
             TrackOptions(robot=robot, trajectory=trajectory, solver=solver, target=target, out=out, force=force,
-                         report=report, quiet=quiet, controller=controller, without=tuple(without or ())),
+                         report=report, quiet=quiet, controller=controller, without=tuple(without or ()),
+                         record=record),
             sim=SimOptions(steer_lag=steer_lag, drive_lag=drive_lag, latency_steps=latency,
                            noise_position=noise_position, noise_heading=noise_heading,
                            noise_steering=noise_steering, noise_drive=noise_drive, seed=seed),

@@ -131,3 +131,29 @@ def test_serve_records_every_run_and_a_killed_run_still_reads(bus):
     odoms = partial[f"{ns}/odom"][1]
     rows = len(open(killed[0] / "log.csv").read().splitlines()) - 1
     assert len(odoms) > 75 and len(odoms) >= rows - 2 * 75  # both written about once a second
+
+
+def test_track_records_its_run(tmp_path):
+    """`track --record` on the simulator: run.mcap beside log.csv, its odometry ending on the run's final pose, its
+    truth on the true final pose, a message of each stream every step."""
+    import subprocess
+    import sys
+
+    run = tmp_path / "run"
+    out = subprocess.run([sys.executable, "-m", "swmrctl.cli", "track", "--record", "--quiet", "--out", str(run),
+                          "--trajectory", "circle-tangent", "--steer-lag", "0.05"],
+                         capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr
+    bag = read_bag(run / BAG_FILE)
+    row = last_log_row(run)
+    steps = len(open(run / "log.csv").read().splitlines()) - 1
+    odom = bag["/odom"][1]
+    assert len(odom) == steps
+    assert odom[-1][1].pose.pose.position.x == pytest.approx(float(row["x"]), abs=1e-9)
+    assert odom[-1][1].pose.pose.position.y == pytest.approx(float(row["y"]), abs=1e-9)
+    assert bag["/truth"][1][-1][1].pose.position.y == pytest.approx(float(row["y_true"]), abs=1e-9)
+    assert len(bag["/swmrctl/plan"][1]) == len(bag["/swmrctl/reference_pose"][1]) == steps
+    assert max(len(p.poses) for _, p in bag["/swmrctl/plan"][1]) > 5
+    ref = bag["/swmrctl/reference_pose"][1][-1][1].pose.position
+    summary = json.loads((run / "summary.json").read_text())
+    assert math.hypot(ref.x - float(row["x_ref"]), ref.y - float(row["y_ref"])) < 1e-9 and summary["result"]["ok"]

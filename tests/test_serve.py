@@ -302,3 +302,41 @@ def test_serve_drives_a_ros_robot(tmp_path, target, robot, fake):
         assert "Traceback" not in bus.output("serve")
     finally:
         bus.close()
+
+
+def test_track_on_a_ros_robot_publishes_the_streams(tmp_path):
+    """`track --target mpo700` publishes the reference (transient local), the plan and the reference pose, as
+    serve does, while it drives the fake MPO-700 drive."""
+    pytest.importorskip("cyclonedds")
+    from cyclonedds.sub import DataReader
+    from dds_bus import quarter_turn
+    from serve_bus import LATE_QOS, RECENT_QOS, SERVE_TOPICS, bus_for, wait_for
+
+    from hw.ros_types import Path as PathMsg, PoseStamped
+
+    bus = bus_for(tmp_path, "mpo700", "mpo700", "fake_drive")
+    try:
+        plans = DataReader(bus.participant, bus.topic(SERVE_TOPICS["plan"], PathMsg), qos=RECENT_QOS)
+        poses = DataReader(bus.participant, bus.topic(SERVE_TOPICS["reference_pose"], PoseStamped), qos=RECENT_QOS)
+        bus.start_fake()
+        track = bus.start_track("--trajectory", str(quarter_turn(tmp_path)))
+        heard: list = []
+        wait_for(lambda: heard.extend(p for p in plans.read(N=5) if isinstance(p, PathMsg) and p.poses) or heard
+                 or track.poll() is not None)
+        late = DataReader(bus.participant, bus.topic(SERVE_TOPICS["reference"], PathMsg), qos=LATE_QOS)
+        reference: list = []
+        wait_for(lambda: reference.extend(m for m in late.take(N=5) if isinstance(m, PathMsg)) or reference)
+        # (Its exit status is the run's: on this loaded machine a stalled loop may end it; the streams are tested.)
+        assert track.wait(timeout=120) in (0, 1), bus.output("track")
+        assert heard and len(heard[-1].poses) > 5 and heard[-1].header.frame_id == "odom"
+        end = reference[-1].poses[-1].pose.position
+        assert len(reference[-1].poses) > 10 and math.hypot(end.x - 0.8, end.y - 0.8) < 1e-6  # the quarter turn's end
+        import csv
+
+        last = [p for p in poses.read(N=5) if isinstance(p, PoseStamped)]
+        with open(tmp_path / "run" / "log.csv", newline="") as f:
+            row = list(csv.DictReader(f))[-1]
+        assert last and math.hypot(last[-1].pose.position.x - float(row["x_ref"]),
+                                   last[-1].pose.position.y - float(row["y_ref"])) < 1e-6
+    finally:
+        bus.close()

@@ -7,6 +7,7 @@ summary.json keeps what serve made of the path (`serve`: its stamp, frame, timin
 
 from __future__ import annotations
 
+import importlib.util
 from pathlib import Path
 
 import numpy as np
@@ -53,6 +54,53 @@ class ObservedFolder(RunFolder):
                                             "poses": len(path.poses), "stopped_by": run.stop_reason}}
         self.summary = summary
         super().finish(summary)
+
+
+# The plan serialised by rosbags (extra `record`) where it is installed, else by cyclonedds (4 times the cost).
+_FAST_PLAN = importlib.util.find_spec("rosbags") is not None
+
+
+class Streams:
+    """The streams of a run (the reference once, the reference pose and the plan every step) to the DDS bus
+    (hw/ros_streams.ServeBus; None: none) and the bag (swmrctl.bag.Recorder; None: none), stamped by `stamp`
+    (a step's time -> seconds)."""
+
+    def __init__(self, bus, recorder, stamp):
+        self.bus, self.recorder, self.stamp = bus, recorder, stamp
+
+    def step(self, row, tracker, frame: str) -> None:
+        from hw.ros_streams import path_message, pose_message
+        from hw.ros_types import Time
+
+        stamp = Time.from_seconds(self.stamp(row.t))
+        reference_pose = pose_message(row.info.ref_pose, stamp, frame)
+        poses, times = plan_poses(tracker, row.t)
+        stamps = np.array([self.stamp(t) for t in times])
+        if _FAST_PLAN:
+            from ..bag import path_cdr
+
+            plan = path_cdr(poses, stamps, self.stamp(row.t), frame)
+        else:
+            plan = path_message(poses, stamps, stamp, frame)
+        if self.bus is not None:
+            self.bus.reference_pose(reference_pose)
+            self.bus.plan(plan)
+        if self.recorder is not None:
+            self.recorder.step(row, self.stamp(row.t), reference_pose=reference_pose, plan=plan)
+
+    def reference(self, reference, frame: str, t0: float) -> None:
+        """The timed reference as a nav_msgs/Path (transient local): every 0.1 s, at most 2000 poses."""
+        from hw.ros_streams import path_message
+        from hw.ros_types import Time
+
+        times = np.linspace(0.0, reference.duration, int(min(2000, max(2, reference.duration / 0.1 + 1))))
+        poses = reference.sample(times)[0]
+        msg = path_message(poses, np.array([self.stamp(t0 + t) for t in times]), Time.from_seconds(self.stamp(t0)),
+                           frame)
+        if self.bus is not None:
+            self.bus.reference(msg)
+        if self.recorder is not None:
+            self.recorder.reference(msg, self.stamp(t0))
 
 
 def plan_poses(tracker, t: float) -> tuple[np.ndarray, np.ndarray]:

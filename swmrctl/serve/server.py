@@ -53,7 +53,7 @@ class ServedTarget(Target):
     composed with the odometry; MapTransformLost once it is older than tf_timeout)."""
 
     def __init__(self, target: Target, bus, *, odometry_out=None, stamp: Callable[[float], float],
-                 tf_timeout: float = 0.5, recorder=None):
+                 tf_timeout: float = 0.5, recorder=None, realtime: bool = True):
         self.target = target
         self.recorder = recorder
         self.bus = bus
@@ -61,7 +61,7 @@ class ServedTarget(Target):
         self.stamp = stamp
         self.tf_timeout = tf_timeout
         self.in_map = False  # give poses in the map frame
-        self.realtime = True
+        self.realtime = realtime  # serve keeps the wall clock's pace on any target (its paths come in real time)
         self.name = target.name
         self._theta_branch = 0.0  # the map transform's heading, unwrapped from one transform to the next
         if hasattr(target, "true_pose"):
@@ -198,6 +198,9 @@ class Server:
         self.strict, self.recorder, self.moving = strict, recorder, moving
         self.on_status = on_status
         self.stamp = stamp
+        from .observed import Streams
+
+        self.streams = Streams(bus, recorder, stamp)
         self.period = 1.0 / robot.control.rate_hz
         lo, hi = robot.bounds.drive_acceleration
         self.acceleration = min(-lo, hi)
@@ -414,7 +417,7 @@ class Server:
         if self.recorder is not None:
             self.recorder.map_frame = self.settings.map_frame
             self.recorder.begin(run.folder.path, reference, path.frame_id)
-        self.publish_reference(reference, path.frame_id, self._t)
+        self.streams.reference(reference, path.frame_id, self._t)
         scenario = Scenario(self.robot, traj, reference, self.controller, run.tracker, self._pose, self._beta)
         state, reason, summary = SUCCEEDED, "", None
         try:
@@ -448,36 +451,9 @@ class Server:
             raise KeyboardInterrupt(self.stopped_by)
 
     def observe_step(self, row) -> None:
-        """Every control step of a run, as log.csv has it: the reference pose and the NMPC's plan out, into the bag."""
-        from hw.ros_streams import path_message, pose_message
-        from hw.ros_types import Time
-
-        from .observed import plan_poses
-
-        run = self.run_
+        """Every control step of a run, as log.csv has it: the streams out, into the bag."""
         self.status.pose = [round(float(v), 4) for v in row.info.chi[:3]]
-        stamp = Time.from_seconds(self.stamp(row.t))
-        frame = run.path.frame_id
-        reference_pose = pose_message(row.info.ref_pose, stamp, frame)
-        poses, times = plan_poses(run.tracker, row.t)
-        plan = path_message(poses, np.array([self.stamp(t) for t in times]), stamp, frame)
-        self.bus.reference_pose(reference_pose)
-        self.bus.plan(plan)
-        if self.recorder is not None:
-            self.recorder.step(row, self.stamp(row.t), reference_pose=reference_pose, plan=plan)
-
-    def publish_reference(self, reference, frame: str, t0: float) -> None:
-        """The timed reference of the run as a nav_msgs/Path (transient local): every 0.1 s, at most 2000 poses."""
-        from hw.ros_streams import path_message
-        from hw.ros_types import Time
-
-        times = np.linspace(0.0, reference.duration, int(min(2000, max(2, reference.duration / 0.1 + 1))))
-        poses = reference.sample(times)[0]
-        msg = path_message(poses, np.array([self.stamp(t0 + t) for t in times]), Time.from_seconds(self.stamp(t0)),
-                           frame)
-        self.bus.reference(msg)
-        if self.recorder is not None:
-            self.recorder.reference(msg, self.stamp(t0))
+        self.streams.step(row, self.run_.tracker, self.run_.path.frame_id)
 
     def _on_step(self, t: float, state: State) -> None:
         """After every control step of a run: hear the topics, say what the run does."""
