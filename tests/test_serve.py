@@ -340,3 +340,92 @@ def test_track_on_a_ros_robot_publishes_the_streams(tmp_path):
                                    last[-1].pose.position.y - float(row["y_ref"])) < 1e-6
     finally:
         bus.close()
+
+
+# ------------------------------------------------------------------------------------------ the map frame
+
+class FakeLocalisation:
+    """A localisation (AMCL's part in a stack): map -> odom on /tf at 20 Hz from a thread, `offset` (x, y, theta)
+    changed at will (a jump), silent once `silent` is set."""
+
+    def __init__(self, bus, offset):
+        import threading
+
+        from hw.ros_types import TFMessage
+
+        self.offset = offset
+        self.silent = False
+        self.writer = bus.writer("/tf", TFMessage)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self):
+        import time
+
+        from hw.ros_streams import quaternion
+        from hw.ros_types import Header, TFMessage, Time, Transform, TransformStamped, Vector3
+
+        while not self._stop.is_set():
+            if not self.silent:
+                x, y, theta = self.offset
+                self.writer.write(TFMessage([TransformStamped(Header(Time.from_seconds(time.time()), "map"), "odom",
+                                                              Transform(Vector3(x, y, 0.0), quaternion(theta)))]))
+            time.sleep(0.05)
+
+    def close(self):
+        self._stop.set()
+        self._thread.join()
+
+
+def test_a_path_in_the_map_frame_is_followed_through_the_localisation(bus):
+    """hardware.pose_source tf: the pose fed to the controller is map -> odom (from a fake localisation, with an
+    offset, then a jump mid-path) composed with the odometry; the robot ends on the path's end in the map frame,
+    and has moved in its odometry to make up for the jump. Without the transform a map path is rejected, and one
+    that is lost while a path is followed stops the robot (failed)."""
+    from serve_bus import Serve, arc_path, wait_for
+
+    from swmrctl.serve.server import compose
+
+    offset = (1.0, 0.5, 0.3)
+    localisation = FakeLocalisation(bus, offset)
+    try:
+        serve = Serve(bus, "--robot", robot_file(bus.tmp, pose_source="tf", tf_timeout=0.5))
+        start = compose(np.array(offset), np.zeros(3))
+        path = arc_path(1.5, 0.2, start=tuple(start), frame="map")
+        since = serve.send(path)
+        wait_for(lambda: any(s["state"] == "moving" and (s["progress"] or 0) > 0.3 for s in serve.statuses()[since:]))
+        jump = (1.06, 0.46, 0.32)
+        localisation.offset = jump  # the localisation corrects itself by 7 cm and 0.02 rad
+        status = serve.outcome(since)
+        assert status["state"] == "succeeded", status
+        end = path.poses[-1].pose.position
+        assert status["frame"] == "map" and status["errors"]["e_p"] < 0.05, status
+        assert math.hypot(status["pose"][0] - end.x, status["pose"][1] - end.y) < 0.05
+        # In the odometry (the simulated world) the robot ended where the jumped transform puts the path's end,
+        # not where the first one would have: it moved to make up for the jump.
+        import time
+
+        time.sleep(1.5)
+        here = np.array(serve.statuses()[-1]["pose"])  # at rest: the odometry's pose
+        seen_in_map = compose(np.array(jump), here)
+        assert math.hypot(seen_in_map[0] - end.x, seen_in_map[1] - end.y) < 0.05
+        before_jump = compose(np.array(offset), here)
+        assert math.hypot(before_jump[0] - end.x, before_jump[1] - end.y) > 0.04
+
+        # The localisation falls silent: a map path is rejected.
+        localisation.silent = True
+        time.sleep(1.0)
+        status = serve.outcome(serve.send(arc_path(0.5, 0.0, start=tuple(seen_in_map), frame="map")))
+        assert status["state"] == "rejected" and "no map -> odom transform" in status["reason"], status
+        # Lost while a map path is followed: the robot is stopped, the path failed, serve goes on.
+        localisation.silent = False
+        time.sleep(0.5)
+        since = serve.send(arc_path(2.0, 0.0, start=tuple(compose(np.array(jump), np.array(here))), frame="map"))
+        wait_for(lambda: any(s["state"] == "moving" and (s["progress"] or 0) > 0.2 for s in serve.statuses()[since:]))
+        localisation.silent = True
+        status = serve.outcome(since)
+        assert status["state"] == "failed" and "no map -> odom transform" in status["reason"], status
+        assert serve.stop(signal.SIGTERM) == 1, bus.output("serve")  # a path failed
+    finally:
+        localisation.close()
