@@ -242,6 +242,19 @@ def path_cdr(poses: np.ndarray, stamps: np.ndarray, stamp: float, frame: str) ->
 
 # ------------------------------------------------------------------------------------------ recording
 
+def _warm_up() -> None:
+    """rosbags' typestore and its serialisers of every type recorded, made now, not at a run's first steps (their
+    code is generated on first use: half a second, and a control step may take 0.1 s at most)."""
+    from hw import ros_types as rt
+
+    store = typestore()
+    for cls in (rt.Odometry, rt.TFMessage, rt.JointState, rt.JointTrajectory, rt.Float64MultiArray, rt.PoseStamped,
+                rt.String, rt.Path):
+        msg = cls()
+        store.serialize_cdr(to_rosbags(msg, store), ros_type_name(msg))
+        store.generate_msgdef(ros_type_name(msg), ros_version=2)
+
+
 class Recorder:
     """What a run records (the module's doc), fed by the serve loop or `track`: `begin` with the run folder,
     then every step's odometry (`odometry`), joint states (`joint_state`), commands and streams (`step`),
@@ -256,6 +269,7 @@ class Recorder:
         self.topic = lambda name: dds_topic(namespace, name)[2:]  # the ROS name: rt/ns/x -> /ns/x
         self.streams = {key: self.topic(value) for key, value in streams.model_dump().items()}
         self.bag: Bag | None = None
+        _warm_up()
         self.simulated = target_name in ("sim", "mujoco")
         self._odometry = None
         self._joints = None

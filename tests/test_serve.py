@@ -429,3 +429,43 @@ def test_a_path_in_the_map_frame_is_followed_through_the_localisation(bus):
         assert serve.stop(signal.SIGTERM) == 1, bus.output("serve")  # a path failed
     finally:
         localisation.close()
+
+
+# ------------------------------------------------------------------------------------------ against ROS itself
+
+@pytest.mark.parametrize("target,robot,fake", [("mpo700", "mpo700", "fake_drive"),
+                                               ("ros2-control", "swerve3", "fake_ros2_control")])
+def test_a_ros_node_sends_a_path_and_hears_what_serve_does(tmp_path, target, robot, fake):
+    """A real rclpy node (Fast DDS, the ROS test venv) publishes a nav_msgs/Path to serve driving the fake robot
+    and hears its status, reference (transient local), plan and reference pose, with ROS's own types."""
+    pytest.importorskip("cyclonedds")
+    from dds_bus import NO_ROS, WIRE_NODE
+    from dds_loopback import ROS_PYTHON, ros_node_env
+    from serve_bus import Serve, bus_for
+
+    if not ROS_PYTHON.exists():
+        pytest.skip(NO_ROS)
+    bus = bus_for(tmp_path, robot, target, fake)
+    try:
+        bus.start_fake()
+        serve = Serve(bus, target=target, robot=robot)
+        node = bus.start("ros", str(WIRE_NODE.parent / "ros_serve_node.py"), "--namespace", bus.namespace,
+                         executable=str(ROS_PYTHON), env=ros_node_env(bus.domain, tmp_path / "fastdds.xml"))
+        assert node.wait(timeout=240) == 0, bus.output("ros")
+        lines = [json.loads(line) for line in (tmp_path / "ros.out").read_text().splitlines()]
+        statuses, heard = [line["status"] for line in lines[:-1]], lines[-1]
+        ours = [s for s in statuses if s["path_stamp"] == 42.0]
+        assert ours and ours[-1]["state"] == "succeeded", (ours[-1:], bus.output("serve"))
+        assert {"accepted", "moving"} <= {s["state"] for s in ours}
+        assert heard["full_plans"] > 10 and heard["last_plan"]["frame"] == "odom" and heard["last_plan"]["poses"] > 5
+        assert heard["reference_poses"] > 10
+        assert heard["reference"]["poses"] > 10 and math.hypot(heard["reference"]["end"][0] - 0.8,
+                                                               heard["reference"]["end"][1]) < 1e-6
+        ns = "/" + bus.namespace
+        for topic, kind in [("status", "std_msgs/msg/String"), ("path", "nav_msgs/msg/Path"),
+                            ("reference", "nav_msgs/msg/Path"), ("plan", "nav_msgs/msg/Path"),
+                            ("reference_pose", "geometry_msgs/msg/PoseStamped")]:
+            assert heard["topics"][f"{ns}/swmrctl/{topic}"] == [kind]
+        assert serve.stop(signal.SIGTERM) == 0, bus.output("serve")
+    finally:
+        bus.close()

@@ -140,7 +140,8 @@ def serve_command(opts: ServeOptions, *, sim: SimOptions, ros: RosOptions, mujoc
             signals.restore()
     counts = server.status.paths
     if not opts.quiet:
-        print(f"serve ended: {', '.join(f'{v} {k}' for k, v in counts.items())}", file=sys.stderr)
+        stalls = f"; {server.stalls_at_rest} stalls of the loop at rest" if server.stalls_at_rest else ""
+        print(f"serve ended: {', '.join(f'{v} {k}' for k, v in counts.items())}{stalls}", file=sys.stderr)
     if server.fault is not None:
         raise RunFailed(f"{server.fault}; the robot was brought to rest")
     if not ok:

@@ -67,6 +67,11 @@ class Streams:
 
     def __init__(self, bus, recorder, stamp):
         self.bus, self.recorder, self.stamp = bus, recorder, stamp
+        if _FAST_PLAN:
+            from ..bag import path_cdr
+
+            # rosbags' typestore and its serialiser of a Path, made now, not at a run's first steps (half a second)
+            path_cdr(np.zeros((1, 3)), np.zeros(1), 0.0, "odom")
 
     def step(self, row, tracker, frame: str) -> None:
         from hw.ros_streams import path_message, pose_message

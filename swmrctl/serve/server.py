@@ -105,6 +105,12 @@ class ServedTarget(Target):
             self.recorder.odometry(odometry, self.stamp(meas.t), None if tf is None else tf.pose)
         return meas
 
+    def forgive_stall(self) -> None:
+        """At rest after a stall of the loop: the odometry's next stamp may come after a gap (nothing moved)."""
+        intake = getattr(self.target, "intake", None)
+        if intake is not None:
+            intake.stamps.resume()
+
     def _true_pose(self) -> np.ndarray:
         truth = self.target.true_pose()
         if self.in_map and self.bus.map_transform is not None:
@@ -201,6 +207,10 @@ class Server:
         from .observed import Streams
 
         self.streams = Streams(bus, recorder, stamp)
+        # What a run imports, imported now: between the robot's last step at rest and its run's first step nothing
+        # may take long (a first import took 0.15 s on a loaded machine, and the loop's watchdog trips at 0.1 s).
+        from .. import app, run, run_folder, run_summary, trajectory  # noqa: F401
+        from ..config import samples  # noqa: F401
         self.period = 1.0 / robot.control.rate_hz
         lo, hi = robot.bounds.drive_acceleration
         self.acceleration = min(-lo, hi)
@@ -215,6 +225,7 @@ class Server:
         self._pose: np.ndarray | None = None  # the last measured pose, odometry frame
         self._t = 0.0  # the last measurement's time
         self._runs = 0
+        self.stalls_at_rest = 0
         self.failed = False
         self.fault: str | None = None  # a failure of the robot (the loop cannot go on)
         self.stopped_by: str | None = None  # the signal that ended serve
@@ -306,16 +317,27 @@ class Server:
             except Exception:
                 pass
 
-    def _hold_step(self) -> None:
-        """One control period at rest: measure (the watchdogs), command rest, hear the topics, on the grid."""
-        meas = self.target.measure()
+    def _hold_step(self, listen: bool = True) -> None:
+        """One control period at rest: measure (the watchdogs), command rest, hear the topics, on the grid. A stall
+        of serve's own loop (a starved machine) is no danger at rest: the drives have been told to stand, and the
+        next command tells them so again; it is counted (stalls_at_rest), the odometry's gap forgiven."""
+        from hw.loop_watch import ControlLoopStalled
+
+        try:
+            meas = self.target.measure()
+        except ControlLoopStalled:
+            self.stalls_at_rest += 1
+            self.target.forgive_stall()
+            self._next_step = time.perf_counter()
+            return
         self._beta, self._pose, self._t = meas.beta, meas.pose, meas.t
         self.status.pose = [round(float(v), 4) for v in meas.pose]
         self.target.command(WheelCommand.rest(meas.beta))
         if self.recorder is not None:
             self.recorder.rest_step(meas, self.stamp(meas.t))
-        self.take_paths()
-        self.publish()
+        if listen:
+            self.take_paths()
+            self.publish()
         now = time.perf_counter()
         self._next_step = max(self._next_step + self.period, now - self.period)
         time.sleep(max(0.0, self._next_step - now))
@@ -420,6 +442,7 @@ class Server:
         self.streams.reference(reference, path.frame_id, self._t)
         scenario = Scenario(self.robot, traj, reference, self.controller, run.tracker, self._pose, self._beta)
         state, reason, summary = SUCCEEDED, "", None
+        self._hold_step(listen=False)  # the run's first step comes a period after one at rest, whatever came before
         try:
             _, summary = run_into(run.folder, scenario, self.target, self.solver, self.target_name,
                                   progress=self._on_step)
@@ -457,6 +480,7 @@ class Server:
 
     def _on_step(self, t: float, state: State) -> None:
         """After every control step of a run: hear the topics, say what the run does."""
+
         run = self.run_
         tr = run.tracker
         self.take_paths()
