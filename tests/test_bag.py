@@ -154,6 +154,19 @@ def test_track_records_its_run(tmp_path):
     assert bag["/truth"][1][-1][1].pose.position.y == pytest.approx(float(row["y_true"]), abs=1e-9)
     assert len(bag["/swmrctl/plan"][1]) == len(bag["/swmrctl/reference_pose"][1]) == steps
     assert max(len(p.poses) for _, p in bag["/swmrctl/plan"][1]) > 5
+    # The shipped Foxglove layout shows topics of this bag, and joint indices it has.
+    from pathlib import Path as FilePath
+
+    layout = json.loads((FilePath(__file__).parents[1] / "docs" / "foxglove-layout.json").read_text())
+    named = set(layout["configById"]["3D!swmrctl"]["topics"])
+    for key, panel in layout["configById"].items():
+        for path in panel.get("paths", []):
+            topic, _, field = path["value"].partition(".")
+            named.add(topic)
+            index = int(field.split("[")[1].rstrip("]"))
+            assert index < len(bag[topic][1][-1][1].name)
+    assert named <= set(bag), named - set(bag)  # (and its status panel shows serve's /swmrctl/status)
+    assert layout["configById"]["RawMessages!status"]["topicPath"] == "/swmrctl/status.data"
     ref = bag["/swmrctl/reference_pose"][1][-1][1].pose.position
     summary = json.loads((run / "summary.json").read_text())
     assert math.hypot(ref.x - float(row["x_ref"]), ref.y - float(row["y_ref"])) < 1e-9 and summary["result"]["ok"]

@@ -284,7 +284,8 @@ def test_serve_drives_a_ros_robot(tmp_path, target, robot, fake):
             commands = bus.spy("drive_commands", Float64MultiArray)
             drive = lambda m: list(m.data)  # noqa: E731
         odometry = bus.spy("odom", Odometry)
-        serve = Serve(bus, target=target, robot=robot)
+        # At 0.15 m/s: the fake robots' tracking suffers from a starved CPU (load 14 on 2 cores: 0.3 m off at 0.3 m/s).
+        serve = Serve(bus, target=target, robot=robot_file(tmp_path, robot, serve={"speed": 0.15}))
         from serve_bus import wait_for
 
         wait_for(lambda: len(commands.messages) > 20)
@@ -448,7 +449,7 @@ def test_a_ros_node_sends_a_path_and_hears_what_serve_does(tmp_path, target, rob
     bus = bus_for(tmp_path, robot, target, fake)
     try:
         bus.start_fake()
-        serve = Serve(bus, target=target, robot=robot)
+        serve = Serve(bus, target=target, robot=robot_file(tmp_path, robot, serve={"speed": 0.15}))
         node = bus.start("ros", str(WIRE_NODE.parent / "ros_serve_node.py"), "--namespace", bus.namespace,
                          executable=str(ROS_PYTHON), env=ros_node_env(bus.domain, tmp_path / "fastdds.xml"))
         assert node.wait(timeout=240) == 0, bus.output("ros")

@@ -61,6 +61,7 @@ class ServedTarget(Target):
         self.stamp = stamp
         self.tf_timeout = tf_timeout
         self.in_map = False  # give poses in the map frame
+        self.recording = True  # the measurements go into the recorder's bag (when it has one open)
         self.realtime = realtime  # serve keeps the wall clock's pace on any target (its paths come in real time)
         self.name = target.name
         self._theta_branch = 0.0  # the map transform's heading, unwrapped from one transform to the next
@@ -100,7 +101,7 @@ class ServedTarget(Target):
         odometry = meas
         if self.in_map:
             meas = Measurement(meas.t, self.in_frame(meas.pose), meas.beta, meas.twist)
-        if self.recorder is not None:
+        if self.recorder is not None and self.recording:
             tf = self.bus.map_transform if self.bus is not None else None
             self.recorder.odometry(odometry, self.stamp(meas.t), None if tf is None else tf.pose)
         return meas
@@ -442,7 +443,12 @@ class Server:
         self.streams.reference(reference, path.frame_id, self._t)
         scenario = Scenario(self.robot, traj, reference, self.controller, run.tracker, self._pose, self._beta)
         state, reason, summary = SUCCEEDED, "", None
-        self._hold_step(listen=False)  # the run's first step comes a period after one at rest, whatever came before
+        # The run's first step comes a period after one at rest, whatever came before (not recorded: not the run's).
+        self.target.recording = False
+        try:
+            self._hold_step(listen=False)
+        finally:
+            self.target.recording = True
         try:
             _, summary = run_into(run.folder, scenario, self.target, self.solver, self.target_name,
                                   progress=self._on_step)
