@@ -26,8 +26,6 @@ from cyclonedds.sub import DataReader
 from cyclonedds.topic import Topic
 from cyclonedds.util import duration
 
-from swmrctl.serve.paths import PathInput
-
 from .ros_dds import QOS
 from .ros_types import (
     Header,
@@ -67,10 +65,10 @@ def path_message(poses: np.ndarray, stamps: np.ndarray, stamp: Time, frame: str)
                                        for p, t in zip(poses[keep], stamps[keep])])
 
 
-def path_input(msg: Path) -> PathInput:
-    """A received nav_msgs/Path as numbers (swmrctl.serve.paths checks them)."""
+def path_input(msg: Path) -> dict:
+    """A received nav_msgs/Path as numbers: the fields of swmrctl.serve.paths.PathInput, which checks them."""
     poses = msg.poses
-    return PathInput(
+    return dict(
         frame_id=msg.header.frame_id,
         stamp=msg.header.stamp.seconds(),
         times=np.array([p.header.stamp.seconds() for p in poses], float),
@@ -128,8 +126,8 @@ class ServeBus:
             self._tf = DataReader(p, Topic(p, tf, TFMessage, qos=QOS), qos=QOS)
 
     # ------------------------------------------------------------------ in
-    def paths(self) -> list[PathInput]:
-        """The paths received since the last call, oldest first."""
+    def paths(self) -> list[dict]:
+        """The paths received since the last call, oldest first (path_input)."""
         if self._paths is None:
             return []
         return [path_input(msg) for msg in self._paths.take(N=100) if isinstance(msg, Path)]

@@ -386,7 +386,7 @@ def test_a_path_in_the_map_frame_is_followed_through_the_localisation(bus):
     that is lost while a path is followed stops the robot (failed)."""
     from serve_bus import Serve, arc_path, wait_for
 
-    from swmrctl.serve.server import compose
+    from swmrctl.serve.target import compose
 
     offset = (1.0, 0.5, 0.3)
     localisation = FakeLocalisation(bus, offset)

@@ -93,7 +93,8 @@ def serve_command(opts: ServeOptions, *, sim: SimOptions, ros: RosOptions, mujoc
     from hw.odometry_out import OdometryOut
     from hw.ros_streams import ServeBus
 
-    from .server import SIM_EPOCH, ServedTarget, Server, Settings
+    from .server import Server
+    from .target import SIM_EPOCH, ServedTarget, Settings
 
     settings = Settings.of(robot, ros.namespace)
     pose = np.array(opts.start_pose, float)

@@ -18,7 +18,7 @@ class ObservedTrack:
     """The streams and the bag of one `track` run."""
 
     def __init__(self, scenario, target, target_name: str, ros, record: bool):
-        from .server import SIM_EPOCH, ServedTarget, Settings
+        from .target import SIM_EPOCH, ServedTarget, Settings
 
         robot = scenario.robot
         self.scenario = scenario
