@@ -470,3 +470,71 @@ def test_a_ros_node_sends_a_path_and_hears_what_serve_does(tmp_path, target, rob
         assert serve.stop(signal.SIGTERM) == 0, bus.output("serve")
     finally:
         bus.close()
+
+
+def test_serve_on_mujoco_follows_a_path_and_knows_the_truth(bus):
+    """--target mujoco: serve listens on DDS as on a robot; the status's final errors include the true pose's."""
+    pytest.importorskip("mujoco")
+    from serve_bus import Serve, arc_path
+
+    serve = Serve(bus, target="mujoco")
+    status = serve.outcome(serve.send(arc_path(0.8, 0.15)))
+    assert status["state"] == "succeeded", status
+    assert status["errors"]["e_p_true"] < 0.05
+    [run] = serve.run_folders()
+    assert json.loads((run / "summary.json").read_text())["target"] == "mujoco"
+    assert serve.stop(signal.SIGTERM) == 0, bus.output("serve")
+
+
+# ------------------------------------------------------------------------------------------ --strict, bad input
+
+def test_strict_rejects_a_path_beyond_the_wheels_limits():
+    """A timed path twice as fast as the MPO-700's drives: beyond limits.drive_velocity; slowly: within."""
+    from swmrctl.config import load_robot, trajectory_from_dict
+    from swmrctl.serve.limits import beyond_limits
+    from swmrctl.trajectory import build_reference
+
+    robot = load_robot("mpo700")
+
+    def reference(duration, tmp):
+        checked = check_path(path_input([[0.1 * k, 0.0, 0.0] for k in range(21)],
+                                        times=np.linspace(0, duration, 21)), FRAMES, 0.3, 0.5)
+        csv, data = checked.write(tmp, "p")
+        return build_reference(trajectory_from_dict(data, base_dir=tmp))
+
+    import tempfile
+    from pathlib import Path
+
+    with tempfile.TemporaryDirectory() as tmp:
+        fast = beyond_limits(reference(1.0, Path(tmp)), robot)  # 2 m in 1 s: 2 m/s against 0.9
+        assert fast is not None and "limits.drive_velocity 0.9 m/s" in fast
+        assert beyond_limits(reference(10.0, Path(tmp)), robot) is None
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--target", "nope"], "unknown target 'nope'"),
+    (["--robot", "no-such-robot"], "no-such-robot"),
+    (["--solver", "nope"], "nope"),
+    (["--start-pose", "nan", "0", "0"], "--start-pose must be three finite numbers"),
+    (["--domain-id", "400"], "--domain-id must be in 0..232"),
+    (["--namespace", "bad name"], "--namespace"),
+])
+def test_serve_bad_options_exit_2_with_one_message(tmp_path, args, message):
+    import subprocess
+    import sys
+
+    pytest.importorskip("cyclonedds")
+    out = subprocess.run([sys.executable, "-m", "swmrctl.cli", "serve", "--out", str(tmp_path / "runs"), *args],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 2, out.stderr
+    assert message in out.stderr and "Traceback" not in out.stderr
+
+
+def test_serve_strict_rejects_a_too_fast_path_and_goes_on(bus):
+    from serve_bus import Serve, arc_path
+
+    serve = Serve(bus, "--strict")
+    status = serve.outcome(serve.send(arc_path(2.0, 0.0, duration=1.5)))
+    assert status["state"] == "rejected" and "limits.drive_velocity" in status["reason"], status
+    assert "--strict" in status["reason"] and serve.run_folders() == []
+    assert serve.stop(signal.SIGTERM) == 0, bus.output("serve")

@@ -242,6 +242,7 @@ class Server:
             self.reject(path, problem)
             return
         self._runs += 1
+        self._building_path = path
         self._building = self._pool.submit(self._make_run, path, self._runs)
 
     def _make_run(self, path: CheckedPath, k: int) -> tuple | str:
@@ -288,11 +289,10 @@ class Server:
         try:
             made = future.result()
         except Exception as exc:  # noqa: BLE001 - a path we could not turn into a run: rejected, serve goes on
-            self.status.paths[REJECTED] += 1
-            self.publish(force=True, state=REJECTED, reason=f"{type(exc).__name__} while preparing the path: {exc}")
+            self.reject(self._building_path, f"{type(exc).__name__} while preparing the path: {exc}")
             return
         if isinstance(made, str):
-            self._reject_reason(made)
+            self.reject(self._building_path, made)
             return
         if self.pending is not None:  # a newer path came while this one was made: it replaces it
             shutil.rmtree(made[0].folder.staging, ignore_errors=True)
@@ -301,11 +301,6 @@ class Server:
             self.publish(force=True, state=CANCELLED, reason="replaced by a newer path before it started")
             return
         self._follow(*made)
-
-    def _reject_reason(self, reason: str) -> None:
-        self._count(REJECTED)
-        self.publish(force=True, state=REJECTED, reason=reason, fsm=None, progress=None, errors=None,
-                     run_folder=None)
 
     def _follow(self, run: Run, traj, reference) -> None:
         from ..app import Scenario, run_into
