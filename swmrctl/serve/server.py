@@ -98,6 +98,8 @@ class Server:
         self.run_: Run | None = None
         self.pending: CheckedPath | None = None  # accepted by its checks, to start once the robot is at rest
         self._building: concurrent.futures.Future | None = None
+        self._building_path: CheckedPath | None = None
+        self._build_cancelled: str | None = None  # why the path being made was cancelled
         self._pool = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="swmrctl-path")
         self._status_at = -math.inf
         self._next_step = time.perf_counter()
@@ -158,6 +160,7 @@ class Server:
         self.pending = None
         if self._building is not None:
             self._building.cancel()
+            self._build_cancelled = why  # (a build under way cannot be cancelled: its run is dropped when made)
         if self.run_ is not None:
             self.run_.stop_reason = why
             self.run_.tracker.request_stop(why)
@@ -243,6 +246,7 @@ class Server:
             return
         self._runs += 1
         self._building_path = path
+        self._build_cancelled = None
         self._building = self._pool.submit(self._make_run, path, self._runs)
 
     def _make_run(self, path: CheckedPath, k: int) -> tuple | str:
@@ -285,6 +289,9 @@ class Server:
     def _start_built(self) -> None:
         future, self._building = self._building, None
         if future.cancelled():
+            self._count(CANCELLED)
+            self.publish(force=True, state=CANCELLED, reason=f"{self._build_cancelled} before it started",
+                         path_stamp=self._building_path.stamp)
             return
         try:
             made = future.result()
@@ -294,11 +301,12 @@ class Server:
         if isinstance(made, str):
             self.reject(self._building_path, made)
             return
-        if self.pending is not None:  # a newer path came while this one was made: it replaces it
+        if self._build_cancelled is not None:  # an empty or newer path came while this one was made
             shutil.rmtree(made[0].folder.staging, ignore_errors=True)
             made[0].folder.abandon()
             self._count(CANCELLED)
-            self.publish(force=True, state=CANCELLED, reason="replaced by a newer path before it started")
+            self.publish(force=True, state=CANCELLED, reason=f"{self._build_cancelled} before it started",
+                         path_stamp=self._building_path.stamp)
             return
         self._follow(*made)
 
