@@ -538,3 +538,21 @@ def test_serve_strict_rejects_a_too_fast_path_and_goes_on(bus):
     assert status["state"] == "rejected" and "limits.drive_velocity" in status["reason"], status
     assert "--strict" in status["reason"] and serve.run_folders() == []
     assert serve.stop(signal.SIGTERM) == 0, bus.output("serve")
+
+
+def test_the_emergency_stop_ends_serve_with_exit_1(tmp_path):
+    """The e-stop (the fake drive's EMSTOP, 3 s after the first command: one of serve's rest commands) ends serve as
+    it ends a run: the robot brought to rest, the last status says why, exit 1."""
+    pytest.importorskip("cyclonedds")
+    from serve_bus import Serve, bus_for
+
+    bus = bus_for(tmp_path, "mpo700", "mpo700", "fake_drive")
+    try:
+        bus.start_fake("--emergency-stop-after", "3")
+        serve = Serve(bus, target="mpo700")
+        assert serve.process.wait(timeout=120) == 1, bus.output("serve")
+        last = serve.statuses()[-1]
+        assert last["state"] == "idle" and "emergency stop is EMSTOP" in last["reason"], last
+        assert "Traceback" not in bus.output("serve")
+    finally:
+        bus.close()
