@@ -104,8 +104,10 @@ class ServeBus:
     """The serve topics on one DDS participant of their own (see the module's doc)."""
 
     def __init__(self, domain_id: int, namespace: str, topics, *, listen: bool = True, tf_topic: str | None = None,
-                 map_frame: str = "map", odom_frame: str = "odom"):
-        self.participant = p = DomainParticipant(domain_id)
+                 map_frame: str = "map", odom_frame: str = "odom", participant: DomainParticipant | None = None):
+        # A ROS target's own participant when there is one (a second one in the process costs its threads and
+        # discovery on every step's machine).
+        self.participant = p = participant if participant is not None else DomainParticipant(domain_id)
         self.namespace = namespace
         self.topic_names = {key: dds_topic(namespace, value) for key, value in topics.model_dump().items()}
         names = self.topic_names

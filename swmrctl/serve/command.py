@@ -101,16 +101,17 @@ def serve_command(opts: ServeOptions, *, sim: SimOptions, ros: RosOptions, mujoc
     simulated = opts.target in ("sim", "mujoco")
     stamp = (lambda t: SIM_EPOCH + t) if simulated else (lambda t: time.time())
     tf_topic = settings.odometry.tf_topic if settings.pose_source == "tf" else None
-    bus = ServeBus(ros.domain_id, settings.namespace, settings.serve.topics, tf_topic=tf_topic,
-                   map_frame=settings.map_frame, odom_frame=settings.odometry.odom_frame)
     # What make_target reads of a scenario: the robot, where it stands, its wheels (at zero on a simulator).
     where = SimpleNamespace(robot=robot, start_pose=pose, start_beta=np.zeros(robot.n),
                             reference=SimpleNamespace(start_pose=lambda: pose))
     try:
         target = app.make_target(opts.target, where, sim=sim, mujoco=mujoco, ros=ros)
     except TargetUnavailable as exc:
-        bus.close()
         raise (BadInput if exc.bad_input else RunFailed)(str(exc)) from exc
+    # On a ROS target, the target's own DDS participant (one per process); on a simulator, one of its own.
+    bus = ServeBus(ros.domain_id, settings.namespace, settings.serve.topics, tf_topic=tf_topic,
+                   map_frame=settings.map_frame, odom_frame=settings.odometry.odom_frame,
+                   participant=getattr(target, "_participant", None))
     signals = None
     if simulated:
         from hw.stop_requests import StopSignals

@@ -30,7 +30,8 @@ class ObservedTrack:
         if not simulated:
             from hw.ros_streams import ServeBus
 
-            self.bus = ServeBus(ros.domain_id or 0, settings.namespace, settings.serve.topics, listen=False)
+            self.bus = ServeBus(ros.domain_id or 0, settings.namespace, settings.serve.topics, listen=False,
+                                participant=getattr(target, "_participant", None))
         self.recorder = None
         if record:
             from ..bag import Recorder
