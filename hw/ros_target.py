@@ -104,6 +104,7 @@ class RosTarget(Target):
         self.signals = StopSignals()
         self._writers: list[DataWriter] = []
         self._inputs: list[OneWriter] = []  # the robot's inputs: one writer each
+        self.joint_state_observer = None  # called with every joint state received (swmrctl.bag records them)
 
         self.odometry_out = None
         # Before the participant: a signal from now on ends the wait for the robot as one while waiting does.
@@ -225,6 +226,8 @@ class RosTarget(Target):
             if isinstance(msg, JointState):
                 if self._joint_state_writer.from_robot(msg):
                     self.intake.take(msg)
+                    if self.joint_state_observer is not None:
+                        self.joint_state_observer(msg)
                 else:
                     foreign = foreign or msg  # never used; the robot's own samples of the batch still are
         if foreign is not None:

@@ -44,6 +44,7 @@ class TrackOptions:
     controller: str = "nmpc"  # who is in charge in Moving: one of baselines.CONTROLLERS
     without: tuple[str, ...] = ()  # FSM states removed (ablations): starting, stopping
     strict: bool = False  # refuse (bad input) a reference that `swmrctl check` finds infeasible
+    record: bool = False  # write run.mcap, a rosbag2 MCAP of the run (swmrctl.bag)
 
 
 @dataclass
@@ -227,6 +228,16 @@ def track_command(opts: TrackOptions, target_values: dict | None = None) -> None
     except (LookupError, ValueError) as exc:
         raise BadInput(str(exc)) from None
     check_controller(opts.controller, opts.without)
+    if opts.record:
+        import importlib.util
+
+        from .interfaces import install_hint
+
+        if importlib.util.find_spec("rosbags") is None:
+            raise BadInput("--record writes a rosbag2 file with the package rosbags; install it with: "
+                           f"{install_hint('record')}")
+        if info.ros and options.dry_run:
+            raise BadInput("--record records a run; a dry run sends nothing and writes no run folder")
     try:
         scenario = build_scenario(opts.robot, opts.trajectory, opts.solver, controller=opts.controller,
                                   without=opts.without)
@@ -248,6 +259,13 @@ def track_command(opts: TrackOptions, target_values: dict | None = None) -> None
         if isinstance(exc, TargetUnavailable):
             raise (BadInput if exc.bad_input else RunFailed)(str(exc)) from exc
         raise
+    observer = None
+    if folder is not None:  # the streams on a ROS target, the bag with --record (swmrctl.serve.track)
+        from .serve.track import observe
+
+        observer, target = observe(scenario, target, opts.target, options if info.ros else None, opts.record)
+        if observer is not None:
+            folder = observer.folder(folder)
     if folder is None:
         try:
             _dry_run(scenario, target)
@@ -265,6 +283,8 @@ def track_command(opts: TrackOptions, target_values: dict | None = None) -> None
             _, summary = _with_progress(folder, scenario, target, opts, given)
     finally:
         target.close()
+        if observer is not None:
+            observer.close()
     out = folder.path
     if not opts.quiet:
         _show(summary, out)
