@@ -37,9 +37,9 @@ def readme_commands() -> list[list[str]]:
     for block in _code_blocks(README):
         for line in block.splitlines():
             for part in re.split(r"&&|;|\|", line.split(" #")[0]):
-                words = shlex.split(part.strip()) if part.strip() else []
-                if words and Path(words[0]).name == "swmrctl":
-                    commands.append(words[1:])
+                if not part.split() or Path(part.split()[0]).name != "swmrctl":
+                    continue  # another program's line (ros2 topic pub ...): its quoting is its own
+                commands.append(shlex.split(part.strip())[1:])
     return commands
 
 

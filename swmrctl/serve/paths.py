@@ -64,7 +64,9 @@ class CheckedPath:
 
     def trajectory(self, name: str, samples_file: str) -> dict:
         """The trajectory file's data: a samples path; a geometric path with its timing."""
-        data = {"name": name, "path": {"type": "samples", "file": samples_file}}
+        # through the path's poses exactly: its last pose is the goal the planner asked for (a smoothed samples
+        # path may leave a given point by its tolerance, the end too)
+        data = {"name": name, "path": {"type": "samples", "file": samples_file}, "smoothing": {"tolerance": 0.0}}
         if not self.timed:
             data["timing"] = ({"profile": "fastest"} if FASTEST_GEOMETRIC_TIMING
                               else {"duration": self.duration, "profile": "smooth", "ramp": self.ramp})
