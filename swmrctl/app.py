@@ -82,8 +82,10 @@ def check_controller(controller: str, without=()) -> None:
                        "does not use; choose --controller nmpc or dfl")
 
 
-def build_scenario(robot_ref, trajectory_ref, solver: str, *, controller: str = "nmpc", without=()) -> Scenario:
-    """Load, validate and build; raises ConfigError / BackendUnavailable for bad input (check_controller first)."""
+def build_scenario(robot_ref, trajectory_ref, solver: str, *, controller: str = "nmpc", without=(),
+                   parts: Controller | None = None) -> Scenario:
+    """Load, validate and build; raises ConfigError / BackendUnavailable for bad input (check_controller first).
+    parts: a Controller already built of this very robot file and solver, to reuse (a sweep's worker keeps one)."""
     from .config import load_robot, load_trajectory
     from .controller import Controller
     from .tracker import Tracker
@@ -95,7 +97,7 @@ def build_scenario(robot_ref, trajectory_ref, solver: str, *, controller: str = 
         raise traj.error("start_steering",
                          f"has {len(traj.start_steering)} angles but robot '{robot.name}' has {robot.n} wheels")
     reference = build_reference(traj)
-    controller_parts = Controller(robot, solver)
+    controller_parts = parts if parts is not None else Controller(robot, solver)
     tracker = Tracker(controller_parts, reference, moving=controller, without=frozenset(without))
     pose = np.asarray(traj.start_pose if traj.start_pose is not None else reference.start_pose(), float)
     if traj.start_steering is not None:

@@ -1,4 +1,4 @@
-"""Command line: `swmrctl track | solvers | compare | paper | report | bench`.
+"""Command line: `swmrctl track | solvers | compare | paper | report | bench | sweep | tune`.
 
 Heavy packages (CasADi, Clarabel, matplotlib) are imported inside the commands so that
 `swmrctl --help` stays fast. Exit status (README, "Exit status"): 0 success (for `track`: the trajectory was
@@ -220,6 +220,78 @@ def bench_command(
             startup_bench(robot, trajectory, installed(solver, ("daqp-rti", "clarabel-rti")))
         else:
             bench(robot, trajectory, solver, json_file=json_file, repeat=repeat)
+
+
+_WORKERS_HELP = "Worker processes of the local Dask cluster (default: one per core)."
+_SCHEDULER_HELP = "Run on an existing Dask cluster: its scheduler's address (tcp://HOST:PORT) instead of a local one."
+
+
+def _engine(workers: Optional[int], scheduler: Optional[str], run_timeout: Optional[float] = None,
+            quiet: bool = False, label: str = "sweep"):
+    from .sweep.engine import EngineOptions, check_options
+
+    opts = EngineOptions(workers=workers, scheduler=scheduler, run_timeout=run_timeout, progress=not quiet, label=label)
+    check_options(opts)
+    return opts
+
+
+@app.command("sweep")
+def sweep_command(
+    spec: str = typer.Argument(..., metavar="SPEC.yaml | report",
+                               help="The sweep spec (YAML; docs/sweep.md), or `report` and a sweep's folder."),
+    folder: Optional[Path] = typer.Argument(None, metavar="[DIR]", help="With `report`: the sweep's folder."),
+    out: Optional[Path] = typer.Option(None, help="Folder of the results, the run folders and the report."),
+    workers: Optional[int] = typer.Option(None, help=_WORKERS_HELP),
+    scheduler: Optional[str] = typer.Option(None, help=_SCHEDULER_HELP),
+    run_timeout: Optional[float] = typer.Option(None, help="s a run may take (default: 10 x its reference's "
+                                                "duration + 60 s); a run beyond it is an error row."),
+    logs: str = typer.Option("failed", help="Which run folders keep their log.csv: none, failed or all."),
+    resume: bool = typer.Option(False, "--resume", help="Run only the runs of the spec that have no row in OUT."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar and no tables."),
+) -> None:
+    """Run the cross product of a sweep spec (robots, trajectories, solvers, controllers, targets, conditions,
+    seeds, overrides) on Dask: OUT/results.parquet and OUT/results.csv, one row per run, and OUT/report.md.
+    `swmrctl sweep report DIR`: the per-axis tables, figures and failed runs (each with the command that repeats
+    it) of a sweep's folder again."""
+    from .sweep.command import SweepInterrupted, sweep
+    from .sweep.report import make_report
+
+    with _exit_status():
+        if spec == "report" and not Path(spec).is_file():
+            if folder is None:
+                raise BadInput("swmrctl sweep report DIR: give the sweep's folder")
+            make_report(folder)
+            return
+        if folder is not None:
+            raise BadInput(f"unexpected argument '{folder}': swmrctl sweep SPEC.yaml --out DIR")
+        if out is None:
+            raise BadInput("give the folder of the results: swmrctl sweep SPEC.yaml --out DIR")
+        try:
+            sweep(Path(spec), out, _engine(workers, scheduler, run_timeout, quiet), logs=logs, resume=resume)
+        except SweepInterrupted as exc:
+            _exit(str(exc), 130)
+
+
+@app.command("tune")
+def tune_command(
+    spec: Path = typer.Argument(..., help="The tune spec (YAML; docs/sweep.md)."),
+    trials: int = typer.Option(..., min=1, help="Trials to run (in this process; others may share the study)."),
+    out: Path = typer.Option(..., help="Folder of the study: journal storage, trials.csv, best.yaml, trial runs."),
+    storage: Optional[str] = typer.Option(None, help="An Optuna RDB URL (sqlite:///..., postgresql://...) instead of "
+                                          "the journal file in OUT: several processes share one study."),
+    study: Optional[str] = typer.Option(None, help="Study name (default: the spec's file name)."),
+    workers: Optional[int] = typer.Option(None, help=_WORKERS_HELP),
+    scheduler: Optional[str] = typer.Option(None, help=_SCHEDULER_HELP),
+    run_timeout: Optional[float] = typer.Option(None, help="s a run may take (default: 10 x its reference's duration + 60 s)."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+) -> None:
+    """Tune robot-file keys with Optuna: every trial a small sweep (trajectories x conditions x seeds) on Dask,
+    violations and flips as constraints; OUT/best.yaml (a complete robot file) and OUT/trials.csv."""
+    from .sweep.tune import tune
+
+    with _exit_status():
+        tune(spec, out, trials, _engine(workers, scheduler, run_timeout, quiet, label="tune"), storage=storage,
+             study_name=study)
 
 
 def main() -> None:

@@ -1,0 +1,158 @@
+"""The engine: runs RunSpecs on a Dask cluster, a local one (one worker process per core, on 127.0.0.1, no
+dashboard) or an existing one (`--scheduler ADDRESS`), and hands every result to a callback as it comes.
+
+At most as many runs are in flight as the cluster has worker threads, so a run starts when it is submitted and
+its timeout counts from then. A run that exceeds its timeout becomes an error row and its worker is restarted
+(the run cannot be stopped otherwise); one that kills its worker is an error row (on the local cluster the
+scheduler gives a task no second worker to kill); the sweep goes on. Ctrl-C stops it: what has finished has been
+handed over already.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+from collections.abc import Callable
+from contextlib import contextmanager
+from dataclasses import dataclass
+
+from ..errors import BadInput
+from .plan import RunSpec
+
+ENV_PREFIX = "SWMRCTL"  # environment variables the local workers are given
+
+
+@dataclass(frozen=True)
+class EngineOptions:
+    workers: int | None = None  # local cluster: worker processes (default: one per core)
+    scheduler: str | None = None  # an existing cluster's scheduler address
+    run_timeout: float | None = None  # s; None: 10 x the reference's duration + 60 s
+    progress: bool = True
+    label: str = "sweep"
+
+    def timeout(self, spec: RunSpec) -> float:
+        return self.run_timeout if self.run_timeout is not None else 10.0 * spec.duration + 60.0
+
+
+def check_options(opts: EngineOptions) -> None:
+    if opts.workers is not None and opts.scheduler is not None:
+        raise BadInput("--workers sets the size of the local cluster; with --scheduler the cluster's own workers run")
+    if opts.workers is not None and not 1 <= opts.workers <= 1024:
+        raise BadInput(f"--workers must be in 1..1024, got {opts.workers}")
+    if opts.run_timeout is not None and not (opts.run_timeout > 0 and opts.run_timeout < 1e7):
+        raise BadInput(f"--run-timeout must be a number of seconds > 0, got {opts.run_timeout}")
+
+
+@contextmanager
+def dask_client(opts: EngineOptions):
+    """A distributed Client of a local cluster (closed afterwards) or of the scheduler at opts.scheduler."""
+    import dask
+    from distributed import Client, LocalCluster
+
+    logging.getLogger("distributed").setLevel(logging.ERROR)
+    if opts.scheduler is not None:
+        try:
+            client = Client(opts.scheduler, timeout="20s")
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise BadInput(f"--scheduler {opts.scheduler}: cannot connect ({exc})") from None
+        try:
+            yield client
+        finally:
+            client.close()
+        return
+    env = {k: v for k, v in os.environ.items() if k.startswith(ENV_PREFIX)}
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0,
+                          "distributed.worker.daemon": False,
+                          "distributed.admin.system-monitor.gil.enabled": False}):
+        cluster = LocalCluster(n_workers=opts.workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
+                               host="127.0.0.1", dashboard_address=None, worker_dashboard_address=None,
+                               silence_logs=logging.ERROR, env=env)
+        client = Client(cluster)
+        try:
+            yield client
+        finally:
+            client.close()
+            cluster.close()
+
+
+def _progress(opts: EngineOptions, total: int):
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    return Progress(TextColumn(f"[bold]{opts.label}"), BarColumn(),
+                    TextColumn("{task.completed}/{task.total} done, {task.fields[failed]} failed, "
+                               "{task.fields[running]} running"), TimeElapsedColumn(), TextColumn("left"),
+                    TimeRemainingColumn(), console=Console(stderr=True), disable=not opts.progress, transient=False)
+
+
+def _error_row(spec: RunSpec, error: str, worker: str = "", wall: float | None = None) -> dict:
+    from .worker import _row
+
+    row = _row(spec, None)
+    row.update({"error": error, "worker": worker, "wall_s": wall, "ok": False})
+    return row
+
+
+def run_specs(specs: list[RunSpec], opts: EngineOptions, on_result: Callable[[RunSpec, dict], None],
+              failed: Callable[[dict], bool] = lambda row: not row.get("ok")) -> None:
+    """Run every spec on the cluster; on_result(spec, {"row": ..., "files": ...}) in the order they finish.
+    KeyboardInterrupt propagates (after the cluster is closed), every finished result handed over."""
+    from distributed import wait
+
+    from .worker import run_task
+
+    check_options(opts)
+    with dask_client(opts) as client, _progress(opts, len(specs)) as bar:
+        task = bar.add_task(opts.label, total=len(specs), failed=0, running=0)
+        pending = list(reversed(specs))
+        running: dict = {}  # future -> (spec, started)
+        failures = 0
+        slots, slots_at = 0, 0.0
+        try:
+            while pending or running:
+                if time.monotonic() - slots_at > 2.0:
+                    slots, slots_at = sum(client.nthreads().values()), time.monotonic()
+                while pending and len(running) < max(slots, 0):
+                    spec = pending.pop()
+                    future = client.submit(run_task, spec, pure=False, key=f"run-{spec.run_id}-{time.time_ns()}")
+                    running[future] = (spec, time.monotonic())
+                if not running:
+                    time.sleep(0.5)  # no worker yet
+                    continue
+                try:
+                    done, _ = wait(list(running), timeout=0.5, return_when="FIRST_COMPLETED")
+                except TimeoutError:  # none finished in that time
+                    done = set()
+                for future in done:
+                    spec, started = running.pop(future)
+                    try:
+                        result = future.result()
+                    except Exception as exc:  # KilledWorker: the process running it died
+                        name = type(exc).__name__
+                        why = ("its worker process died while running it (KilledWorker)" if name == "KilledWorker"
+                               else f"{name}: {str(exc).splitlines()[0] if str(exc) else ''}")
+                        result = {"row": _error_row(spec, why, wall=time.monotonic() - started), "files": {}}
+                    failures += failed(result["row"])
+                    on_result(spec, result)
+                    bar.update(task, advance=1, failed=failures)
+                now = time.monotonic()
+                late = [(f, s, t) for f, (s, t) in running.items() if now - t > opts.timeout(s)]
+                if late:
+                    processing = client.processing()
+                    for future, spec, started in late:
+                        holders = [w for w, keys in processing.items() if future.key in keys]
+                        future.cancel()
+                        running.pop(future)
+                        if holders:
+                            client.restart_workers(workers=holders, raise_for_error=False)
+                        why = f"timed out after {opts.timeout(spec):.0f} s (--run-timeout); its worker was restarted"
+                        result = {"row": _error_row(spec, why, ",".join(holders), now - started), "files": {}}
+                        failures += 1
+                        on_result(spec, result)
+                        bar.update(task, advance=1, failed=failures)
+                bar.update(task, running=len(running))
+        except KeyboardInterrupt:
+            for future in running:
+                future.cancel()
+            raise
