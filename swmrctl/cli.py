@@ -247,6 +247,8 @@ def sweep_command(
                                                 "duration + 60 s); a run beyond it is an error row."),
     logs: str = typer.Option("failed", help="Which run folders keep their log.csv: none, failed or all."),
     resume: bool = typer.Option(False, "--resume", help="Run only the runs of the spec that have no row in OUT."),
+    shuffle: bool = typer.Option(False, "--shuffle", help="Run in a random (fixed) order: a sweep stopped early "
+                                 "is a random sample of the whole."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar and no tables."),
 ) -> None:
     """Run the cross product of a sweep spec (robots, trajectories, solvers, controllers, targets, conditions,
@@ -267,7 +269,8 @@ def sweep_command(
         if out is None:
             raise BadInput("give the folder of the results: swmrctl sweep SPEC.yaml --out DIR")
         try:
-            sweep(Path(spec), out, _engine(workers, scheduler, run_timeout, quiet), logs=logs, resume=resume)
+            sweep(Path(spec), out, _engine(workers, scheduler, run_timeout, quiet), logs=logs, resume=resume,
+                  shuffle=shuffle)
         except SweepInterrupted as exc:
             _exit(str(exc), 130)
 

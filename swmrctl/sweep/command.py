@@ -28,7 +28,7 @@ def keep_files(folder: Path, files: dict) -> None:
 
 
 def sweep(spec_path: Path, out: Path, engine: EngineOptions, *, logs: str = "failed", resume: bool = False,
-          report: bool = True) -> list[dict]:
+          report: bool = True, shuffle: bool = False) -> list[dict]:
     """The sweep; returns every row (earlier ones too when resumed). Raises BadInput, SweepInterrupted."""
     from ..config import ConfigError
     from .spec import load_spec
@@ -55,6 +55,10 @@ def sweep(spec_path: Path, out: Path, engine: EngineOptions, *, logs: str = "fai
     planned = {r.run_id for r in runs}
     done = {row["run_id"] for row in earlier if row.get("run_id") in planned}
     todo = [r for r in runs if r.run_id not in done]
+    if shuffle:  # a sweep cut short is then a random sample of the whole (the same order every time)
+        import random
+
+        random.Random(0).shuffle(todo)
     results = Results(out, columns_for(list(loaded.spec.overrides)), earlier)
     print(f"{len(runs)} runs" + (f", {len(done)} with a row already: running {len(todo)}" if resume else ""),
           flush=True)

@@ -95,15 +95,23 @@ def _error_row(spec: RunSpec, error: str, worker: str = "", wall: float | None =
 
 
 def run_specs(specs: list[RunSpec], opts: EngineOptions, on_result: Callable[[RunSpec, dict], None],
-              failed: Callable[[dict], bool] = lambda row: not row.get("ok")) -> None:
-    """Run every spec on the cluster; on_result(spec, {"row": ..., "files": ...}) in the order they finish.
-    KeyboardInterrupt propagates (after the cluster is closed), every finished result handed over."""
+              failed: Callable[[dict], bool] = lambda row: not row.get("ok"), client=None) -> None:
+    """Run every spec on the cluster (`client`'s, or one of `opts` for these runs); on_result(spec, {"row": ...,
+    "files": ...}) in the order they finish. KeyboardInterrupt propagates (after the cluster is closed), every
+    finished result handed over."""
+    check_options(opts)
+    if client is None:
+        with dask_client(opts) as own:
+            return _run(specs, opts, on_result, failed, own)
+    return _run(specs, opts, on_result, failed, client)
+
+
+def _run(specs, opts: EngineOptions, on_result, failed, client) -> None:
     from distributed import wait
 
     from .worker import run_task
 
-    check_options(opts)
-    with dask_client(opts) as client, _progress(opts, len(specs)) as bar:
+    with _progress(opts, len(specs)) as bar:
         task = bar.add_task(opts.label, total=len(specs), failed=0, running=0)
         pending = list(reversed(specs))
         running: dict = {}  # future -> (spec, started)

@@ -72,6 +72,16 @@ class RunSpec:
         return " ".join(shlex.quote(w) for w in words)
 
 
+def _get_dotted(data: dict, key: str) -> Any:
+    """The value at a dotted key of a robot file's data, None where it is not set."""
+    node = data
+    for part in key.split("."):
+        if not isinstance(node, dict) or part not in node:
+            return None
+        node = node[part]
+    return node
+
+
 def _set_dotted(data: dict, key: str, value: Any) -> None:
     node = data
     parts = key.split(".")
@@ -204,7 +214,12 @@ def _trajectories(loaded: LoadedSpec, out: Path, robots: dict[str, Any]) -> dict
             for k in range(entry.count):
                 name = f"random{entry.seed}-{k}"
                 stem = f"{name}--{robot_name}"
-                made = random_trajectory(rng, robot, k, name, entry.size, entry.infeasible, f"{stem}.csv", folder)
+                try:
+                    made = random_trajectory(rng, robot, k, name, entry.size, entry.infeasible, f"{stem}.csv",
+                                             folder, entry.max_duration)
+                except RuntimeError as exc:
+                    raise loaded.error(("trajectories", i, "random"), f"for robot {robot_name}: {exc}; give a "
+                                       "larger max_duration or a smaller size") from None
                 text = (f"# {name}, drawn for robot {robot_name} (swmrctl sweep); "
                         f"{'within' if made.feasible else 'beyond'} its bounds\n" + yaml.safe_dump(made.data,
                                                                                                 sort_keys=False))

@@ -97,12 +97,12 @@ def _path(rng: np.random.Generator, kind: str, size: float, csv_name: str) -> tu
     # samples: a smooth planar curve, recorded at 20 Hz over 10 s (retimed by the file's timing)
     t = np.linspace(0.0, 10.0, 201)
     s = t / 10.0
-    k = rng.uniform(0.5, 1.5, 2)
+    k = rng.uniform(0.5, 1.0, 2)
     phase = rng.uniform(-math.pi, math.pi, 2)
-    x = size * (s + 0.3 * np.sin(2 * math.pi * k[0] * s + phase[0]) - 0.3 * math.sin(phase[0]))
-    y = size * 0.5 * (np.sin(2 * math.pi * k[1] * s + phase[1]) - math.sin(phase[1]))
+    x = size * (s + 0.05 * np.sin(2 * math.pi * k[0] * s + phase[0]) - 0.05 * math.sin(phase[0]))  # x' > 0
+    y = size * 0.12 * (np.sin(2 * math.pi * k[1] * s + phase[1]) - math.sin(phase[1]))
     theta = 0.5 * np.sin(math.pi * s)
-    rows = ["t,x,y,theta"] + [f"{a:.3f},{b:.6f},{c:.6f},{e:.6f}" for a, b, c, e in zip(t, x, y, theta)]
+    rows = ["t,x,y,theta"] + [f"{a:.3f},{b:.9f},{c:.9f},{e:.9f}" for a, b, c, e in zip(t, x, y, theta)]
     return {"type": "samples", "file": csv_name}, "\n".join(rows) + "\n"
 
 
@@ -117,9 +117,9 @@ def _orientation(rng: np.random.Generator, mode: str, size: float) -> dict:
 
 
 def random_trajectory(rng: np.random.Generator, robot, index: int, name: str, size: tuple[float, float],
-                      infeasible: float, csv_name: str, base_dir=None) -> RandomTrajectory:
+                      infeasible: float, csv_name: str, base_dir=None, longest: float = 30.0) -> RandomTrajectory:
     """A random trajectory for `robot` (a RobotConfig): path type and orientation mode by `index` (so that
-    every one comes up), everything else drawn from `rng`."""
+    every one comes up), everything else drawn from `rng`; drawn again while its duration exceeds `longest`."""
     from ..config import ConfigError, trajectory_from_dict
     from ..trajectory import build_reference
     from .feasible import shortest_duration
@@ -152,6 +152,6 @@ def random_trajectory(rng: np.random.Generator, robot, index: int, name: str, si
             build_reference(cfg)
         except ConfigError:
             continue  # an inward centre on the path, say: draw again
-        if duration <= 600.0:
+        if duration <= longest:
             return RandomTrajectory(data, samples, duration >= bare)
-    raise RuntimeError(f"no random {kind} trajectory with orientation {mode} in {ATTEMPTS} draws")
+    raise RuntimeError(f"no random {kind} trajectory with orientation {mode} of at most {longest:g} s in {ATTEMPTS} draws")

@@ -79,6 +79,7 @@ class RandomTrajectories(Section):
     seed: Annotated[int, BeforeValidator(integer(0, 2**32 - 1))] = 0
     size: tuple[float, float] = (0.5, 2.0)  # m: the paths' size is drawn in this range
     infeasible: Annotated[float, BeforeValidator(number(Range(0.0, 1.0)))] = 0.1  # share drawn too fast
+    max_duration: Annotated[float, BeforeValidator(number(Range(5.0, 3600.0, "s")))] = 30.0  # s: longer ones drawn again
 
     @field_validator("size", mode="before")
     @classmethod
@@ -158,15 +159,20 @@ def _overrides(value: Any) -> Any:
     return value
 
 
+Trajectories = Annotated[list[str | RandomTrajectoriesItem], BeforeValidator(_entries("trajectories"))]
+Targets = Annotated[list[Literal["sim", "mujoco"]], BeforeValidator(_names("targets"))]
+Conditions = Annotated[dict[str, dict], BeforeValidator(_conditions)]
+Seeds = Annotated[list[int], BeforeValidator(_seeds)]
+
+
 class SweepSpec(Section):
     robots: Annotated[list[str | RandomRobotsItem], BeforeValidator(_entries("robots"))]
-    trajectories: Annotated[list[str | RandomTrajectoriesItem], BeforeValidator(_entries("trajectories"))]
+    trajectories: Trajectories
     solvers: Names = Field(default_factory=lambda: ["clarabel-rti"])
     controllers: Names = Field(default_factory=lambda: ["nmpc"])
-    targets: Annotated[list[Literal["sim", "mujoco"]], BeforeValidator(_names("targets"))] = Field(
-        default_factory=lambda: ["sim"])
-    conditions: Annotated[dict[str, dict], BeforeValidator(_conditions)] = Field(default_factory=lambda: {"ideal": {}})
-    seeds: Annotated[list[int], BeforeValidator(_seeds)] = Field(default_factory=lambda: [0])
+    targets: Targets = Field(default_factory=lambda: ["sim"])
+    conditions: Conditions = Field(default_factory=lambda: {"ideal": {}})
+    seeds: Seeds = Field(default_factory=lambda: [0])
     overrides: Annotated[dict[str, list[Any]], BeforeValidator(_overrides)] = Field(default_factory=dict)
 
 
