@@ -131,6 +131,19 @@ def solvers_command() -> None:
     Console(width=max(120, Console().width)).print(table)
 
 
+_WORKERS_HELP = "Worker processes of the local Dask cluster (default: one per core)."
+_SCHEDULER_HELP = "Run on an existing Dask cluster: its scheduler's address (tcp://HOST:PORT) instead of a local one."
+
+
+def _engine(workers: Optional[int], scheduler: Optional[str], run_timeout: Optional[float] = None,
+            quiet: bool = False, label: str = "sweep"):
+    from .sweep.engine import EngineOptions, check_options
+
+    opts = EngineOptions(workers=workers, scheduler=scheduler, run_timeout=run_timeout, progress=not quiet, label=label)
+    check_options(opts)
+    return opts
+
+
 @app.command("compare")
 def compare_command(
     solvers: Optional[str] = typer.Option(None, help="Backends, comma-separated, or `all` (every installed one; the "
@@ -142,21 +155,26 @@ def compare_command(
     out: Path = typer.Option(..., help="Folder for one run folder per backend (or controller), comparison.md / .csv "
                              "and the report."),
     report: bool = typer.Option(True, "--report/--no-report", help="Also write the figures of all runs, overlaid."),
+    workers: int = typer.Option(0, help="Worker processes of a local Dask cluster that makes the runs side by side "
+                                "(0, the default: one after another in this process)."),
+    scheduler: Optional[str] = typer.Option(None, help=_SCHEDULER_HELP),
 ) -> None:
     """Run one scenario with each backend (or controller) on the simulator; write comparison.md and comparison.csv."""
     import solvers as registry
 
-    from .compare import compare, compare_controllers, resolve_controllers, resolve_solvers
+    from .compare import compare, compare_controllers, print_table, resolve_controllers, resolve_solvers
 
     with _exit_status():
+        engine = _engine(None if scheduler else workers, scheduler, label="compare")
         if controllers is None:
-            table = compare(resolve_solvers(solvers or "all"), robot, trajectory, out)
+            table = compare(resolve_solvers(solvers or "all"), robot, trajectory, out, engine)
         else:
             backend = solvers or registry.DEFAULT
             if "," in backend or backend == "all":
                 raise BadInput(f"with --controllers, --solvers names the one backend of the NMPC, got '{backend}'")
-            table = compare_controllers(resolve_controllers(controllers), backend, robot, trajectory, out)
-    typer.echo(table.read_text())
+            table = compare_controllers(resolve_controllers(controllers), backend, robot, trajectory, out, engine)
+    print_table(table)
+    typer.echo(f"written: {table} and {table.with_suffix('.csv')}")
     if report:
         from .report import make_report
 
@@ -171,12 +189,16 @@ def paper_command(
     robot: str = typer.Option("mpo700", help="Robot file or shipped name."),
     solver: str = typer.Option("clarabel-rti", help="NMPC backend of every run."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+    workers: Optional[int] = typer.Option(None, help=_WORKERS_HELP + " 0: one after another in this process."),
+    scheduler: Optional[str] = typer.Option(None, help=_SCHEDULER_HELP),
 ) -> None:
     """Reproduce the paper's Figs. 5-9, Table II, its ablations and the baselines on the simulator: OUT/index.md."""
     from .paper import Scenarios, paper
 
     with _exit_status():
-        index = paper(out, scenarios=Scenarios(robot=robot, solver=solver), force=force, progress=not quiet)
+        engine = _engine(workers, scheduler, quiet=quiet, label="paper: runs")
+        index = paper(out, scenarios=Scenarios(robot=robot, solver=solver), force=force, progress=not quiet,
+                      engine=engine)
     typer.echo(f"written: {index}")
 
 
@@ -220,19 +242,6 @@ def bench_command(
             startup_bench(robot, trajectory, installed(solver, ("daqp-rti", "clarabel-rti")))
         else:
             bench(robot, trajectory, solver, json_file=json_file, repeat=repeat)
-
-
-_WORKERS_HELP = "Worker processes of the local Dask cluster (default: one per core)."
-_SCHEDULER_HELP = "Run on an existing Dask cluster: its scheduler's address (tcp://HOST:PORT) instead of a local one."
-
-
-def _engine(workers: Optional[int], scheduler: Optional[str], run_timeout: Optional[float] = None,
-            quiet: bool = False, label: str = "sweep"):
-    from .sweep.engine import EngineOptions, check_options
-
-    opts = EngineOptions(workers=workers, scheduler=scheduler, run_timeout=run_timeout, progress=not quiet, label=label)
-    check_options(opts)
-    return opts
 
 
 @app.command("sweep")
@@ -290,11 +299,15 @@ def tune_command(
 ) -> None:
     """Tune robot-file keys with Optuna: every trial a small sweep (trajectories x conditions x seeds) on Dask,
     violations and flips as constraints; OUT/best.yaml (a complete robot file) and OUT/trials.csv."""
+    from .sweep.command import SweepInterrupted
     from .sweep.tune import tune
 
     with _exit_status():
-        tune(spec, out, trials, _engine(workers, scheduler, run_timeout, quiet, label="tune"), storage=storage,
-             study_name=study)
+        try:
+            tune(spec, out, trials, _engine(workers, scheduler, run_timeout, quiet, label="tune"), storage=storage,
+                 study_name=study)
+        except SweepInterrupted as exc:
+            _exit(str(exc), 130)
 
 
 def main() -> None:

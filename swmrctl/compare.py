@@ -13,7 +13,7 @@ from pathlib import Path
 
 import solvers as registry
 
-from .errors import BadInput, Interrupted, RunFailed
+from .errors import BadInput
 
 # (column, unit, how to read it from a summary, Markdown format)
 COLUMNS = [
@@ -79,28 +79,30 @@ def resolve_controllers(spec: str) -> list[str]:
     return names
 
 
-def _run_one(robot: str, trajectory: str, solver: str, folder: Path, controller: str = "nmpc") -> tuple[dict | None, str]:
-    """Track once with `solver` and `controller` into `folder` (an earlier run folder there replaced whole);
-    (summary, '') or (None, why the run failed)."""
-    from .app import build_scenario, make_target, run_into
-    from .run_folder import RunFolder
+def run_all(runs: dict[str, object], folders: dict[str, Path], engine=None) -> dict[str, tuple[dict | None, str]]:
+    """Make every run (name -> sweep.plan.RunSpec) on the sweep's engine (engine None: in this process, one after
+    another), each into its run folder folders[name] (an earlier run folder there replaced whole); name ->
+    (summary, '') or (None, why the run failed). Raises Interrupted (Ctrl-C in this process: the command stops)."""
+    import json
 
-    try:
-        scenario = build_scenario(robot, trajectory, solver, controller=controller)
-    except registry.BackendUnavailable as exc:  # installed (checked before) but it could not be built here
-        return None, str(exc)
-    run_folder = RunFolder(folder, replace=True)
-    run_folder.check()
-    target = make_target("sim", scenario)
-    try:
-        _, summary = run_into(run_folder, scenario, target, solver, "sim")
-    except Interrupted:
-        raise  # the whole command stops
-    except RunFailed as exc:
-        return None, str(exc)
-    finally:
-        target.close()
-    return summary, ""
+    from .sweep.command import keep_files
+    from .sweep.engine import EngineOptions, run_specs
+
+    engine = engine or EngineOptions(workers=0, progress=False)
+    by_id = {spec.run_id: name for name, spec in runs.items()}
+    outcome: dict[str, tuple[dict | None, str]] = {}
+
+    def on_result(spec, result) -> None:
+        name = by_id[spec.run_id]
+        folder = folders[name]
+        if result["files"]:
+            keep_files(folder, result["files"])
+        failure = result["failure"] or result["row"].get("error") or ""
+        summary = folder / "summary.json"
+        outcome[name] = (None, failure) if failure or not summary.is_file() else (json.loads(summary.read_text()), "")
+
+    run_specs(list(runs.values()), engine, on_result, folder_of=lambda spec: folders[by_id[spec.run_id]])
+    return outcome
 
 
 @dataclass(frozen=True)
@@ -179,34 +181,71 @@ def write_tables(out: Path, robot: str, trajectory: str, rows: list[tuple[list[s
     return path
 
 
-def compare(solvers: list[str], robot: str, trajectory: str, out: Path) -> Path:
-    """Run the scenario with each backend (one run folder each under `out`); returns comparison.md.
+def _specs(robot: str, trajectory: str, pairs: list[tuple[str, str, str]]) -> dict:
+    """name -> RunSpec of (name, solver, controller) on the simulator; BadInput for a bad robot or trajectory."""
+    from .config import ConfigError
+    from .sweep.plan import single_run
+
+    try:
+        return {name: single_run(robot, trajectory, solver, controller=controller) for name, solver, controller in pairs}
+    except ConfigError as exc:
+        raise BadInput(str(exc)) from exc
+
+
+def compare(solvers: list[str], robot: str, trajectory: str, out: Path, engine=None) -> Path:
+    """Run the scenario with each backend (one run folder each under `out`) on the sweep's engine (`engine`
+    None: here, one after another); returns comparison.md.
 
     Raises BadInput before anything runs (a backend not installed) or before anything is written (a bad
     robot or trajectory file); a run that fails is a row of the table, not an error.
     """
-    from .config import ConfigError
-
     _check_installed(solvers)
-    try:
-        rows = [([name, registry.BACKENDS[name].kind], *_run_one(robot, trajectory, name, out / name)) for name in solvers]
-    except ConfigError as exc:
-        raise BadInput(str(exc)) from exc
+    specs = _specs(robot, trajectory, [(name, name, "nmpc") for name in solvers])
+    outcome = run_all(specs, {name: out / name for name in solvers}, engine)
+    rows = [([name, registry.BACKENDS[name].kind], *outcome[name]) for name in solvers]
     out.mkdir(parents=True, exist_ok=True)
     return write_tables(out, robot, trajectory, rows)
 
 
-def compare_controllers(controllers: list[str], solver: str, robot: str, trajectory: str, out: Path) -> Path:
-    """Run the scenario with each controller (one run folder each under `out`, the NMPC's backend `solver`);
-    returns comparison.md. Raises BadInput as `compare` does."""
-    from .config import ConfigError
-
+def compare_controllers(controllers: list[str], solver: str, robot: str, trajectory: str, out: Path,
+                        engine=None) -> Path:
+    """Run the scenario with each controller (one run folder each under `out`, the NMPC's backend `solver`) on the
+    sweep's engine; returns comparison.md. Raises BadInput as `compare` does."""
     _check_installed([solver])
-    try:
-        rows = [([name, solver if name == "nmpc" else "none"], *_run_one(robot, trajectory, solver, out / name,
-                                                                          controller=name))
-                for name in controllers]
-    except ConfigError as exc:
-        raise BadInput(str(exc)) from exc
+    specs = _specs(robot, trajectory, [(name, solver, name) for name in controllers])
+    outcome = run_all(specs, {name: out / name for name in controllers}, engine)
+    rows = [([name, solver if name == "nmpc" else "none"], *outcome[name]) for name in controllers]
     out.mkdir(parents=True, exist_ok=True)
     return write_tables(out, robot, trajectory, rows, CONTROLLER_TABLE)
+
+
+# What the terminal table shows (the Markdown file has every column): it fits 100 columns.
+TERMINAL_COLUMNS = ("e_p avg", "e_p max", "final e_p", "violations", "steering flips", "step p50", "step p99")
+
+
+def print_table(table_file: Path, width: int = 100) -> None:
+    """The comparison's main columns from its CSV beside `table_file`, as a terminal table of at most `width`."""
+    from rich.console import Console
+    from rich.table import Table as RichTable
+
+    with open(table_file.with_suffix(".csv"), newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    if not rows:
+        return
+    first = [c for c in rows[0] if c not in ("run",) and not any(c.startswith(n) for n in (
+        *(column[0] for column in COLUMNS), *(column[0] for column in CONTROLLER_COLUMNS)))]
+    shown = [c for c in rows[0] if any(c == n or c.startswith(n + " [") for n in TERMINAL_COLUMNS)]
+    table = RichTable(title=table_file.read_text().splitlines()[0].lstrip("# "), title_justify="left")
+    for c in [*first[:1], "run", *shown]:
+        table.add_column(c.replace("steering flips", "flips").replace(" [", "\n["), overflow="fold",
+                         justify="left" if c in (first[:1] + ["run"]) else "right")
+    for row in rows:
+        cells = [row[first[0]], row["run"][:24]]
+        for c in shown:
+            try:
+                value = float(row[c])
+                cells.append(f"{value:.0f}" if value.is_integer() and "[" not in c else f"{value:.4g}")
+            except ValueError:
+                cells.append(row[c])
+        table.add_row(*cells)
+    Console(width=width).print(table)

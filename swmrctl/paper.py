@@ -26,7 +26,7 @@ from pathlib import Path
 import solvers as registry
 
 from .baselines import CONTROLLERS
-from .errors import BadInput, Interrupted, RunFailed
+from .errors import BadInput
 from .log_schema import SUMMARY_FILE
 
 TABLE2_TARGETS = ("sim", "mujoco")  # the targets Table II is measured on, those installed (module docstring)
@@ -147,30 +147,10 @@ def _finished(folder: Path, run: PaperRun) -> bool:
             and summary.get("target") == run.target and summary.get("result", {}).get("completed", True))
 
 
-def _make(run: PaperRun, scenarios: Scenarios, folder: Path) -> str:
-    """Track the run into its folder (replaced whole); '' or why it failed (its folder then holds the steps run,
-    marked failed)."""
-    from .app import build_scenario, make_target, run_into
-    from .run_folder import RunFolder
-
-    scenario = build_scenario(scenarios.robot, scenarios.trajectory(run.role), scenarios.solver,
-                              controller=run.controller, without=run.without)
-    run_folder = RunFolder(folder, replace=True)
-    run_folder.check()
-    target = make_target(run.target, scenario)
-    try:
-        run_into(run_folder, scenario, target, scenarios.solver, run.target)
-    except Interrupted:
-        raise  # the whole command stops
-    except RunFailed as exc:
-        return str(exc)
-    finally:
-        target.close()
-    return ""
-
-
-def paper(out: Path, *, scenarios: Scenarios = Scenarios(), force: bool = False, progress: bool = True) -> Path:
-    """Make (or reuse) every run, draw every figure, write out/index.md; returns its path.
+def paper(out: Path, *, scenarios: Scenarios = Scenarios(), force: bool = False, progress: bool = True,
+          engine=None) -> Path:
+    """Make (or reuse) every run on the sweep's engine (`engine` None: here, one after another), draw every
+    figure, write out/index.md; returns its path.
 
     Raises BadInput for a robot, trajectory or backend that cannot be used (before any run is made).
     """
@@ -186,22 +166,29 @@ def paper(out: Path, *, scenarios: Scenarios = Scenarios(), force: bool = False,
             load_trajectory(scenarios.trajectory(role))
     except (ConfigError, registry.BackendUnavailable) as exc:
         raise BadInput(str(exc)) from exc
+    from dataclasses import replace
+
+    from .compare import run_all
+    from .sweep.engine import EngineOptions
+    from .sweep.plan import single_run
+
     targets = installed_targets()
     runs = paper_runs(targets)
     folders = {run: out / "runs" / run.name for run in runs}
-    failures: dict[PaperRun, str] = {}
+    make = [run for run in runs if force or not _finished(folders[run], run)]
+    try:
+        specs = {run.name: single_run(scenarios.robot, scenarios.trajectory(run.role), scenarios.solver,
+                                      controller=run.controller, target=run.target, without=run.without)
+                 for run in make}
+    except ConfigError as exc:
+        raise BadInput(str(exc)) from exc
+    engine = replace(engine or EngineOptions(workers=0), progress=progress, label="paper: runs")
+    outcome = run_all(specs, {run.name: folders[run] for run in make}, engine)
+    failures: dict[PaperRun, str] = {run: outcome[run.name][1] for run in make if outcome[run.name][1]}
     with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                   TextColumn("{task.fields[run]}"), TimeElapsedColumn(), console=Console(stderr=True),
                   disable=not progress, transient=True) as bar:
-        task = bar.add_task("paper: runs", total=len(runs) + len(FIGURES), run="")
-        for run in runs:
-            bar.update(task, run=run.name)
-            if force or not _finished(folders[run], run):
-                failure = _make(run, scenarios, folders[run])
-                if failure:
-                    failures[run] = failure
-            bar.advance(task)
-        bar.update(task, description="paper: figures", run="")
+        task = bar.add_task("paper: figures", total=len(FIGURES), run="")
         loaded = _load(folders, failures)
         figures_dir = out / "figures"
         figures_dir.mkdir(parents=True, exist_ok=True)

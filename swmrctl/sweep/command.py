@@ -6,7 +6,7 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
-from ..errors import BadInput
+from ..errors import BadInput, Interrupted
 from .engine import EngineOptions, run_specs
 from .plan import RunSpec, plan_runs
 from .results import CSV_FILE, Results, columns_for, read_rows
@@ -67,13 +67,14 @@ def sweep(spec_path: Path, out: Path, engine: EngineOptions, *, logs: str = "fai
         row = result["row"]
         if result["files"]:
             keep_files(out / "runs" / spec.name, result["files"])
+        if result["files"] or (out / "runs" / spec.name / "summary.json").is_file():
             row["run_dir"] = f"runs/{spec.name}"
         row["command"] = spec.command()
         results.add(row)
 
     try:
-        run_specs(todo, engine, on_result)
-    except KeyboardInterrupt:
+        run_specs(todo, engine, on_result, folder_of=lambda spec: out / "runs" / spec.name)
+    except (KeyboardInterrupt, Interrupted):
         results.close()
         raise SweepInterrupted(f"interrupted: {len(results.rows)} of {len(runs)} runs have their row in "
                                f"{out / CSV_FILE}; `swmrctl sweep {spec_path} --out {out} --resume` runs the "

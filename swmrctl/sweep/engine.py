@@ -1,5 +1,6 @@
-"""The engine: runs RunSpecs on a Dask cluster, a local one (one worker process per core, on 127.0.0.1, no
-dashboard) or an existing one (`--scheduler ADDRESS`), and hands every result to a callback as it comes.
+"""The engine: runs RunSpecs on a Dask cluster, a local one (one worker process per core, every server of it on
+127.0.0.1 at a free port) or an existing one (`--scheduler ADDRESS`), and hands every result to a callback as it
+comes.
 
 At most as many runs are in flight as the cluster has worker threads, so a run starts when it is submitted and
 its timeout counts from then. A run that exceeds its timeout becomes an error row and its worker is restarted
@@ -16,6 +17,7 @@ import time
 from collections.abc import Callable
 from contextlib import contextmanager
 from dataclasses import dataclass
+from pathlib import Path
 
 from ..errors import BadInput
 from .plan import RunSpec
@@ -25,7 +27,7 @@ ENV_PREFIX = "SWMRCTL"  # environment variables the local workers are given
 
 @dataclass(frozen=True)
 class EngineOptions:
-    workers: int | None = None  # local cluster: worker processes (default: one per core)
+    workers: int | None = None  # local cluster: worker processes (default: one per core); 0: in this process
     scheduler: str | None = None  # an existing cluster's scheduler address
     run_timeout: float | None = None  # s; None: 10 x the reference's duration + 60 s
     progress: bool = True
@@ -38,8 +40,8 @@ class EngineOptions:
 def check_options(opts: EngineOptions) -> None:
     if opts.workers is not None and opts.scheduler is not None:
         raise BadInput("--workers sets the size of the local cluster; with --scheduler the cluster's own workers run")
-    if opts.workers is not None and not 1 <= opts.workers <= 1024:
-        raise BadInput(f"--workers must be in 1..1024, got {opts.workers}")
+    if opts.workers is not None and not 0 <= opts.workers <= 1024:
+        raise BadInput(f"--workers must be in 0..1024 (0: in this process, no cluster), got {opts.workers}")
     if opts.run_timeout is not None and not (opts.run_timeout > 0 and opts.run_timeout < 1e7):
         raise BadInput(f"--run-timeout must be a number of seconds > 0, got {opts.run_timeout}")
 
@@ -66,7 +68,7 @@ def dask_client(opts: EngineOptions):
                           "distributed.worker.daemon": False,
                           "distributed.admin.system-monitor.gil.enabled": False}):
         cluster = LocalCluster(n_workers=opts.workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                               host="127.0.0.1", dashboard_address=None, worker_dashboard_address=None,
+                               host="127.0.0.1", dashboard_address="127.0.0.1:0", worker_dashboard_address=None,
                                silence_logs=logging.ERROR, env=env)
         client = Client(cluster)
         try:
@@ -95,11 +97,25 @@ def _error_row(spec: RunSpec, error: str, worker: str = "", wall: float | None =
 
 
 def run_specs(specs: list[RunSpec], opts: EngineOptions, on_result: Callable[[RunSpec, dict], None],
-              failed: Callable[[dict], bool] = lambda row: not row.get("ok"), client=None) -> None:
+              failed: Callable[[dict], bool] = lambda row: not row.get("ok"), client=None,
+              folder_of: Callable[[RunSpec], Path] | None = None) -> None:
     """Run every spec on the cluster (`client`'s, or one of `opts` for these runs); on_result(spec, {"row": ...,
-    "files": ...}) in the order they finish. KeyboardInterrupt propagates (after the cluster is closed), every
-    finished result handed over."""
+    "files": ..., "failure": ...}) in the order they finish. KeyboardInterrupt propagates (after the cluster is
+    closed), every finished result handed over. With opts.workers 0 the runs are made here, one after another,
+    each into folder_of(spec) (then "files" is empty); an interrupted one raises Interrupted."""
     check_options(opts)
+    if opts.workers == 0 and opts.scheduler is None and client is None:
+        from .worker import run_task
+
+        with _progress(opts, len(specs)) as bar:
+            task = bar.add_task(opts.label, total=len(specs), failed=0, running=1)
+            failures = 0
+            for spec in specs:
+                result = run_task(spec, folder_of(spec) if folder_of is not None else None)
+                failures += failed(result["row"])
+                on_result(spec, result)
+                bar.update(task, advance=1, failed=failures)
+        return None
     if client is None:
         with dask_client(opts) as own:
             return _run(specs, opts, on_result, failed, own)
@@ -140,7 +156,8 @@ def _run(specs, opts: EngineOptions, on_result, failed, client) -> None:
                         name = type(exc).__name__
                         why = ("its worker process died while running it (KilledWorker)" if name == "KilledWorker"
                                else f"{name}: {str(exc).splitlines()[0] if str(exc) else ''}")
-                        result = {"row": _error_row(spec, why, wall=time.monotonic() - started), "files": {}}
+                        result = {"row": _error_row(spec, why, wall=time.monotonic() - started), "files": {},
+                                  "failure": why}
                     failures += failed(result["row"])
                     on_result(spec, result)
                     bar.update(task, advance=1, failed=failures)
@@ -155,7 +172,8 @@ def _run(specs, opts: EngineOptions, on_result, failed, client) -> None:
                         if holders:
                             client.restart_workers(workers=holders, raise_for_error=False)
                         why = f"timed out after {opts.timeout(spec):.0f} s (--run-timeout); its worker was restarted"
-                        result = {"row": _error_row(spec, why, ",".join(holders), now - started), "files": {}}
+                        result = {"row": _error_row(spec, why, ",".join(holders), now - started), "files": {},
+                                  "failure": why}
                         failures += 1
                         on_result(spec, result)
                         bar.update(task, advance=1, failed=failures)

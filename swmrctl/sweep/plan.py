@@ -16,7 +16,7 @@ import numpy as np
 import yaml
 
 from ..config.errors import ConfigError
-from .spec import SWEEP_FILE, TRACK_FLAGS, LoadedSpec, RandomRobotsItem, RandomTrajectoriesItem
+from .spec import SWEEP_FILE, TRACK_FLAGS, LoadedSpec
 
 AXES = ("robot", "trajectory", "solver", "controller", "target", "condition", "seed")
 
@@ -100,7 +100,7 @@ def _robot_bases(loaded: LoadedSpec, out: Path) -> list[tuple[str, dict, str, in
 
     robots = []
     for i, entry in enumerate(loaded.spec.robots):
-        if isinstance(entry, RandomRobotsItem):
+        if entry.random is not None:
             r = entry.random
             rng = np.random.default_rng(r.seed)
             for k in range(r.count):
@@ -108,11 +108,11 @@ def _robot_bases(loaded: LoadedSpec, out: Path) -> list[tuple[str, dict, str, in
                 data = random_robot(rng, r.wheels, name)
                 robots.append((name, data, yaml.safe_dump(data, sort_keys=False), i))
             continue
-        ref = _relative(loaded, entry)
+        ref = _relative(loaded, entry.file)
         robot = load_robot(ref)  # ConfigError naming the robot file
         data, _ = read_yaml(Path(robot.source), "robot file")
-        robots.append((Path(entry).name.removesuffix(".yaml") if "/" in entry or entry.endswith(".yaml") else entry,
-                       data, Path(robot.source).read_text(encoding="utf-8"), i))
+        robots.append((Path(entry.file).name.removesuffix(".yaml"), data,
+                       Path(robot.source).read_text(encoding="utf-8"), i))
     names = [r[0] for r in robots]
     dupes = {n for n in names if names.count(n) > 1}
     if dupes:
@@ -187,10 +187,10 @@ def _trajectories(loaded: LoadedSpec, out: Path, robots: dict[str, Any]) -> dict
     folder.mkdir(parents=True, exist_ok=True)
     given = []
     for i, entry in enumerate(loaded.spec.trajectories):
-        if isinstance(entry, RandomTrajectoriesItem):
+        if entry.random is not None:
             given.append((i, entry.random))
             continue
-        cfg = load_trajectory(_relative(loaded, entry))
+        cfg = load_trajectory(_relative(loaded, entry.file))
         reference = build_reference(cfg)
         files = {}
         if getattr(cfg.path, "file", None):
@@ -229,6 +229,24 @@ def _trajectories(loaded: LoadedSpec, out: Path, robots: dict[str, Any]) -> dict
                 mine.append(_Trajectory(name, text, str(file), files, made.feasible,
                                         float(made.data["timing"]["duration"])))
     return per_robot
+
+
+def single_run(robot_ref, trajectory_ref, solver: str, *, controller: str = "nmpc", target: str = "sim",
+               without=(), logs: str = "all") -> RunSpec:
+    """The RunSpec of one `swmrctl track` run of these files (compare, paper); raises ConfigError."""
+    from ..config import load_robot, load_trajectory
+    from ..trajectory import build_reference
+
+    robot, traj = load_robot(robot_ref), load_trajectory(trajectory_ref)
+    reference = build_reference(traj)
+    files = {}
+    if getattr(traj.path, "file", None):
+        files = {Path(traj.path.file).name: Path(traj.path.file).read_text(encoding="utf-8")}
+    axes = {"robot": robot.name, "trajectory": traj.name, "solver": solver, "controller": controller, "target": target,
+            "condition": "default", "seed": 0}
+    return RunSpec(axes, Path(robot.source).read_text(encoding="utf-8"), str(robot.source),
+                   Path(traj.source).read_text(encoding="utf-8"), str(traj.source), files, {}, reference.duration,
+                   None, logs, tuple(without))
 
 
 def plan_runs(loaded: LoadedSpec, out: Path, logs: str = "failed") -> list[RunSpec]:

@@ -93,24 +93,34 @@ class RandomTrajectories(Section):
 
 
 class RandomRobotsItem(Section):
-    random: RandomRobots
+    """A robot of the list: a file or shipped name (held as `file`), or {random: ...}."""
+
+    file: str | None = None
+    random: RandomRobots | None = None
 
 
 class RandomTrajectoriesItem(Section):
-    random: RandomTrajectories
+    """A trajectory of the list: a file or shipped name (held as `file`), or {random: ...}."""
+
+    file: str | None = None
+    random: RandomTrajectories | None = None
 
 
 def _entries(what: str):
     def check(value: Any) -> Any:
         if not isinstance(value, list) or not value:
             raise invalid(f"must be a non-empty list of {what} (names, files, or {{random: ...}}), got {show(value)}")
+        items = []
         for i, item in enumerate(value):
             if isinstance(item, dict):
                 if set(item) != {"random"}:
                     raise invalid("must be a name, a file or a mapping of the one key `random`", i)
+                items.append(item)
             elif not isinstance(item, str) or not item.strip():
                 raise invalid(f"must be a name, a file or {{random: ...}}, got {show(item)}", i)
-        return value
+            else:
+                items.append({"file": item})
+        return items
     return check
 
 
@@ -159,14 +169,14 @@ def _overrides(value: Any) -> Any:
     return value
 
 
-Trajectories = Annotated[list[str | RandomTrajectoriesItem], BeforeValidator(_entries("trajectories"))]
+Trajectories = Annotated[list[RandomTrajectoriesItem], BeforeValidator(_entries("trajectories"))]
 Targets = Annotated[list[Literal["sim", "mujoco"]], BeforeValidator(_names("targets"))]
 Conditions = Annotated[dict[str, dict], BeforeValidator(_conditions)]
 Seeds = Annotated[list[int], BeforeValidator(_seeds)]
 
 
 class SweepSpec(Section):
-    robots: Annotated[list[str | RandomRobotsItem], BeforeValidator(_entries("robots"))]
+    robots: Annotated[list[RandomRobotsItem], BeforeValidator(_entries("robots"))]
     trajectories: Trajectories
     solvers: Names = Field(default_factory=lambda: ["clarabel-rti"])
     controllers: Names = Field(default_factory=lambda: ["nmpc"])

@@ -35,6 +35,7 @@ from pydantic import Field, field_validator
 from ..config.errors import ConfigError, invalid, show
 from ..config.yaml_nodes import Section
 from ..errors import BadInput
+from .command import SweepInterrupted
 from .engine import EngineOptions, dask_client, run_specs
 from .spec import Conditions, Names, Seeds, Targets, Trajectories
 
@@ -86,10 +87,19 @@ class TuneSpec(Section):
         return value
 
 
-def _dimensions(loaded, base: dict) -> list[tuple[str, str, int | None, float | int, float | int, bool]]:
-    """(name, key, element or None, low, high, log) of every tuned number; ConfigError for a bad range."""
-    from .plan import _get_dotted
+def _config_value(robot, key: str):
+    """The value of a dotted key in a validated robot (its default where the file leaves it out), None if unknown."""
+    node = robot
+    for part in key.split("."):
+        node = getattr(node, part, None)
+        if node is None:
+            return None
+    return list(node) if isinstance(node, tuple) else node
 
+
+def _dimensions(loaded, robot) -> list[tuple]:
+    """(name, key, element or None, low, high, log, integer) of every tuned number; ConfigError for a bad range
+    or a key the robot file does not have."""
     dims = []
     for key, p in loaded.spec.parameters.items():
         where = ("parameters", key)
@@ -104,16 +114,15 @@ def _dimensions(loaded, base: dict) -> list[tuple[str, str, int | None, float | 
             element = i if isinstance(p.low, list) else None
             name = f"{key}[{i}]" if element is not None else key
             dims.append((name, key, element, lo, hi, p.log, integer))
-        current = _get_dotted(base, key)
-        if isinstance(p.low, list) and current is not None and not (isinstance(current, list)
-                                                                    and len(current) == len(p.low)):
-            if not isinstance(current, (int, float)):
-                raise loaded.error(where, f"the robot file's value is {show(current)}, not a list of {len(p.low)}")
+        current = _config_value(robot, key)
+        if current is None or isinstance(current, (str, dict)) or not (
+                isinstance(current, (int, float)) or all(isinstance(v, (int, float)) for v in current)):
+            raise loaded.error(where, "is not a numeric key of the robot file (docs/files.md lists them)")
     return dims
 
 
-def _apply(base: dict, dims, values: dict) -> dict:
-    from .plan import _get_dotted, _set_dotted
+def _apply(base: dict, robot, dims, values: dict) -> dict:
+    from .plan import _set_dotted
 
     data = copy.deepcopy(base)
     lists: dict[str, list] = {}
@@ -122,7 +131,7 @@ def _apply(base: dict, dims, values: dict) -> dict:
             _set_dotted(data, key, values[name])
             continue
         if key not in lists:
-            current = _get_dotted(data, key)
+            current = _config_value(robot, key)
             size = sum(1 for d in dims if d[1] == key)
             lists[key] = list(current) if isinstance(current, list) else [current] * size
         lists[key][element] = values[name]
@@ -131,15 +140,11 @@ def _apply(base: dict, dims, values: dict) -> dict:
     return data
 
 
-def _baseline(base: dict, dims) -> dict | None:
+def _baseline(robot, dims) -> dict | None:
     """The robot file's own values as a trial's parameters, or None when one lies outside its range."""
-    from .plan import _get_dotted
-
     out = {}
     for name, key, element, lo, hi, log, integer in dims:
-        value = _get_dotted(base, key)
-        if value is None:
-            return None
+        value = _config_value(robot, key)
         value = value[element] if element is not None and isinstance(value, list) else value
         if not isinstance(value, (int, float)) or not lo <= value <= hi:
             return None
@@ -160,10 +165,6 @@ def _storage(out: Path, url: str | None):
         return optuna.storages.RDBStorage(url)
     except Exception as exc:  # a malformed URL, a driver not installed, a server not reached
         raise BadInput(f"--storage {url}: {type(exc).__name__}: {str(exc).splitlines()[0]}") from None
-
-
-def _constraints(trial) -> list[float]:
-    return [float(trial.user_attrs.get("infeasible", 1.0))]
 
 
 def _feasible(trial) -> bool:
@@ -209,7 +210,7 @@ def tune(spec_path: Path, out: Path, trials: int, engine: EngineOptions, *, stor
     from ..config.yaml_nodes import read_yaml
     from .plan import plan_runs
     from .results import Results, columns_for
-    from .spec import LoadedSpec, SweepSpec, load_spec
+    from .spec import LoadedSpec, RandomRobotsItem, SweepSpec, load_spec
 
     try:
         loaded = load_spec(spec_path, TuneSpec, TUNE_FILE)
@@ -218,20 +219,20 @@ def tune(spec_path: Path, out: Path, trials: int, engine: EngineOptions, *, stor
 
         robot = load_robot(_relative(loaded, spec.robot))
         base, _ = read_yaml(Path(robot.source), "robot file")
-        dims = _dimensions(loaded, base)
+        dims = _dimensions(loaded, robot)
+        from ..config import robot_from_dict
+
         for name, key, element, lo, hi, *_ in dims:  # both ends of every range give a valid robot file
             for end in (lo, hi):
-                values = {d[0]: (end if d[0] == name else (_baseline(base, [d]) or {}).get(d[0], d[3])) for d in dims}
+                values = {d[0]: (end if d[0] == name else (_baseline(robot, [d]) or {}).get(d[0], d[3])) for d in dims}
                 try:
-                    from ..config import robot_from_dict
-
-                    robot_from_dict(_apply(base, dims, values), robot.source)
+                    robot_from_dict(_apply(base, robot, dims, values), robot.source)
                 except ConfigError as err:
                     raise loaded.error(("parameters", key), f"{name} = {end}: robot file key `{err.key}`: "
                                                             f"{err.message}") from None
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
-        sweep_data = {"robots": [robot.source], "trajectories": loaded.spec.trajectories, "solvers": spec.solvers,
+        sweep_data = {"robots": [RandomRobotsItem(file=robot.source)], "trajectories": loaded.spec.trajectories, "solvers": spec.solvers,
                       "controllers": spec.controllers, "targets": spec.targets, "conditions": spec.conditions,
                       "seeds": spec.seeds}
         sweep_spec = SweepSpec.model_construct(**sweep_data, overrides={})
@@ -239,7 +240,7 @@ def tune(spec_path: Path, out: Path, trials: int, engine: EngineOptions, *, stor
     except ConfigError as exc:
         raise BadInput(str(exc)) from None
     objectives = spec.objective
-    sampler = optuna.samplers.TPESampler(constraints_func=_constraints, n_startup_trials=min(10, max(2, trials // 2)))
+    sampler = optuna.samplers.TPESampler(n_startup_trials=min(10, max(2, trials // 2)))
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     study = optuna.create_study(storage=_storage(out, storage), sampler=sampler, load_if_exists=True,
                                 study_name=study_name or Path(spec_path).stem,
@@ -247,7 +248,7 @@ def tune(spec_path: Path, out: Path, trials: int, engine: EngineOptions, *, stor
     if len(study.directions) != len(objectives):
         raise BadInput(f"the study {study.study_name} has {len(study.directions)} objectives, the spec "
                        f"{len(objectives)}: give another --study or --storage")
-    baseline = _baseline(base, dims)
+    baseline = _baseline(robot, dims)
     if baseline is not None and not study.get_trials(deepcopy=False):
         study.enqueue_trial(baseline, user_attrs={"baseline": True})
     process = f"{socket.gethostname()}:{os.getpid()}"
@@ -258,7 +259,7 @@ def tune(spec_path: Path, out: Path, trials: int, engine: EngineOptions, *, stor
         for name, key, element, lo, hi, log, integer in dims:
             values[name] = (trial.suggest_int(name, lo, hi, log=log) if integer else
                             trial.suggest_float(name, float(lo), float(hi), log=log))
-        data = _apply(base, dims, values)
+        data = _apply(base, robot, dims, values)
         folder = trials_dir / f"trial-{trial.number}"
         folder.mkdir(parents=True, exist_ok=True)
         text = yaml.safe_dump(data, sort_keys=False)
@@ -281,6 +282,7 @@ def tune(spec_path: Path, out: Path, trials: int, engine: EngineOptions, *, stor
         tally["infeasible"] = tally["violations"] + tally["flips"] + tally["errors"]
         for k, v in tally.items():
             trial.set_user_attr(k, v)
+        trial.set_constraint("infeasible", float(tally["infeasible"]))  # > 0: infeasible
         means = []
         for name in objectives:
             got = [r[name] for r in rows if r.get(name) is not None and math.isfinite(r[name])]
@@ -291,7 +293,7 @@ def tune(spec_path: Path, out: Path, trials: int, engine: EngineOptions, *, stor
         write_trials(study, out / "trials.csv", objectives)
         best = best_trial(study)
         if best is not None:
-            data = _apply(base, dims, best.params)
+            data = _apply(base, robot, dims, best.params)
             header = (f"# best of study {study.study_name}: trial {best.number}, "
                       + ", ".join(f"{o} {v:.6g}" for o, v in zip(objectives, best.values)) + " (swmrctl tune)\n")
             (out / "best.yaml").write_text(header + yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
@@ -300,8 +302,8 @@ def tune(spec_path: Path, out: Path, trials: int, engine: EngineOptions, *, stor
         try:
             study.optimize(objective, n_trials=trials, callbacks=[after], catch=())
         except KeyboardInterrupt:
-            raise BadInput(f"interrupted: the study keeps its finished trials ({out / 'trials.csv'}); run "
-                           "`swmrctl tune` again to go on") from None
+            raise SweepInterrupted(f"interrupted: the study keeps its finished trials ({out / 'trials.csv'}); run "
+                                   "`swmrctl tune` again to go on") from None
     best = out / "best.yaml"
     if not best.is_file():
         raise BadInput(f"no feasible trial yet in study {study.study_name} (every one had violations, flips or "

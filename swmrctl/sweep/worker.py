@@ -105,18 +105,20 @@ def _row(spec: RunSpec, summary: dict | None) -> dict:
     return row
 
 
-def run_task(spec: RunSpec) -> dict:
-    """Run one sweep run; returns {"row": ..., "files": {name: bytes}} (the run folder's files to keep). A run
-    that raises is a row with its `error` (the traceback's last line and where)."""
+def run_task(spec: RunSpec, into: Path | None = None) -> dict:
+    """Run one sweep run; returns {"row": ..., "files": {name: bytes}, "failure": why the run loop failed, or ""}:
+    the run folder's files to keep, or none when `into` names the folder to write it in (in this process). A run
+    that raises is a row with its `error` (the traceback's last line and where); an interrupted one (Ctrl-C) raises
+    Interrupted, its folder written."""
     from ..app import build_scenario, check_controller, make_target, run_into
-    from ..errors import RunFailed
+    from ..errors import Interrupted, RunFailed
     from ..log_schema import LOG_FILE, SUMMARY_FILE
     from ..run_folder import RunFolder
 
     started = time.perf_counter()
     worker = f"{socket.gethostname()}:{os.getpid()}"
     tmp = Path(tempfile.mkdtemp(prefix="swmrctl-sweep-"))
-    summary, error, files = None, "", {}
+    summary, error, files, failure = None, "", {}, ""
     try:
         robot_file = tmp / "robot.yaml"
         robot_file.write_text(spec.robot_text, encoding="utf-8")
@@ -132,22 +134,28 @@ def run_task(spec: RunSpec) -> dict:
         scenario = build_scenario(robot_file, trajectory_file, a["solver"], controller=a["controller"],
                                   without=spec.without, parts=parts)
         sim, mujoco = _options(spec)
-        folder = RunFolder(tmp / "run")
+        folder = RunFolder(into or tmp / "run", replace=into is not None)
         folder.check()
         target = make_target(a["target"], scenario, sim=sim, mujoco=mujoco)
         try:
             run_into(folder, scenario, target, a["solver"], a["target"])
-        except RunFailed:
-            pass  # the folder is written, marked failed: its summary says why
+        except Interrupted:
+            raise
+        except RunFailed as exc:
+            failure = str(exc)  # the folder is written, marked failed: its summary says why
         finally:
             target.close()
         import json
 
         summary = json.loads((folder.path / SUMMARY_FILE).read_text(encoding="utf-8"))
         keep_log = spec.logs == "all" or (spec.logs == "failed" and not summary.get("result", {}).get("ok"))
-        for path in folder.path.iterdir():
+        for path in folder.path.iterdir() if into is None else ():
             if path.is_file() and (path.name != LOG_FILE or keep_log):
                 files[path.name] = path.read_bytes()
+        if into is not None and not keep_log:
+            (folder.path / LOG_FILE).unlink(missing_ok=True)
+    except Interrupted:
+        raise
     except Exception as exc:  # a run that raises is a row, the sweep goes on
         frames = traceback.extract_tb(exc.__traceback__)
         where = f" at {Path(frames[-1].filename).name}:{frames[-1].lineno}" if frames else ""
@@ -156,4 +164,4 @@ def run_task(spec: RunSpec) -> dict:
         shutil.rmtree(tmp, ignore_errors=True)
     row = _row(spec, summary)
     row.update({"error": error, "worker": worker, "wall_s": time.perf_counter() - started})
-    return {"row": row, "files": files}
+    return {"row": row, "files": files, "failure": failure}
