@@ -89,11 +89,11 @@ def run_all(runs: dict[str, object], folders: dict[str, Path], engine=None) -> d
     from .sweep.engine import EngineOptions, run_specs
 
     engine = engine or EngineOptions(workers=0, progress=False)
-    by_id = {spec.run_id: name for name, spec in runs.items()}
+    by_id = {id(spec): name for name, spec in runs.items()}  # two runs may be the same run in other folders
     outcome: dict[str, tuple[dict | None, str]] = {}
 
     def on_result(spec, result) -> None:
-        name = by_id[spec.run_id]
+        name = by_id[id(spec)]
         folder = folders[name]
         if result["files"]:
             keep_files(folder, result["files"])
@@ -101,7 +101,7 @@ def run_all(runs: dict[str, object], folders: dict[str, Path], engine=None) -> d
         summary = folder / "summary.json"
         outcome[name] = (None, failure) if failure or not summary.is_file() else (json.loads(summary.read_text()), "")
 
-    run_specs(list(runs.values()), engine, on_result, folder_of=lambda spec: folders[by_id[spec.run_id]])
+    run_specs(list(runs.values()), engine, on_result, folder_of=lambda spec: folders[by_id[id(spec)]])
     return outcome
 
 
