@@ -2,8 +2,9 @@
 127.0.0.1 at a free port) or an existing one (`--scheduler ADDRESS`), and hands every result to a callback as it
 comes.
 
-At most as many runs are in flight as the cluster has worker threads, so a run starts when it is submitted and
-its timeout counts from then. A run that exceeds its timeout becomes an error row and its worker is restarted
+At most as many runs are in flight as the cluster has worker threads. A run's timeout counts from the moment its
+worker reports that its control loop starts (after the build of its controller, which for a new robot on a busy
+machine may take minutes; the build itself has BUILD_TIMEOUT). A run that exceeds it becomes an error row and its worker is restarted
 (the run cannot be stopped otherwise); one that kills its worker is an error row (on the local cluster the
 scheduler gives a task no second worker to kill); the sweep goes on. Ctrl-C stops it: what has finished has been
 handed over already.
@@ -23,6 +24,7 @@ from ..errors import BadInput
 from .plan import RunSpec
 
 ENV_PREFIX = "SWMRCTL"  # environment variables the local workers are given
+BUILD_TIMEOUT = 1800.0  # s from submission to the start of a run's loop (its controller's build, a queue)
 
 
 @dataclass(frozen=True)
@@ -74,8 +76,8 @@ def dask_client(opts: EngineOptions):
         try:
             yield client
         finally:
-            client.close()
-            cluster.close()
+            client.close(timeout=15)
+            cluster.close(timeout=15)  # after Ctrl-C a worker may be in the middle of a run
 
 
 def _progress(opts: EngineOptions, total: int):
@@ -127,6 +129,10 @@ def _run(specs, opts: EngineOptions, on_result, failed, client) -> None:
 
     from .worker import run_task
 
+    from .worker import START_TOPIC
+
+    started_at: dict[str, float] = {}  # run_id -> when its loop started (the worker's event)
+    client.subscribe_topic(START_TOPIC, lambda event: started_at.setdefault(event[1]["run_id"], time.monotonic()))
     with _progress(opts, len(specs)) as bar:
         task = bar.add_task(opts.label, total=len(specs), failed=0, running=0)
         pending = list(reversed(specs))
@@ -150,6 +156,7 @@ def _run(specs, opts: EngineOptions, on_result, failed, client) -> None:
                     done = set()
                 for future in done:
                     spec, started = running.pop(future)
+                    started_at.pop(spec.run_id, None)
                     try:
                         result = future.result()
                     except Exception as exc:  # KilledWorker: the process running it died
@@ -162,7 +169,9 @@ def _run(specs, opts: EngineOptions, on_result, failed, client) -> None:
                     on_result(spec, result)
                     bar.update(task, advance=1, failed=failures)
                 now = time.monotonic()
-                late = [(f, s, t) for f, (s, t) in running.items() if now - t > opts.timeout(s)]
+                late = [(f, s, t) for f, (s, t) in running.items()
+                        if (now - started_at[s.run_id] > opts.timeout(s) if s.run_id in started_at
+                            else now - t > BUILD_TIMEOUT)]
                 if late:
                     processing = client.processing()
                     for future, spec, started in late:
@@ -170,8 +179,10 @@ def _run(specs, opts: EngineOptions, on_result, failed, client) -> None:
                         future.cancel()
                         running.pop(future)
                         if holders:
-                            client.restart_workers(workers=holders, raise_for_error=False)
-                        why = f"timed out after {opts.timeout(spec):.0f} s (--run-timeout); its worker was restarted"
+                            client.restart_workers(workers=holders, raise_for_error=False, timeout=10)
+                        why = (f"timed out after {opts.timeout(spec):.0f} s (--run-timeout); its worker was restarted"
+                               if spec.run_id in started_at else f"its loop had not started {BUILD_TIMEOUT:.0f} s "
+                               "after it was submitted (the build of its controller); its worker was restarted")
                         result = {"row": _error_row(spec, why, ",".join(holders), now - started), "files": {},
                                   "failure": why}
                         failures += 1

@@ -105,6 +105,20 @@ def _row(spec: RunSpec, summary: dict | None) -> dict:
     return row
 
 
+START_TOPIC = "swmrctl-run-start"  # a worker's event: the run's loop starts (its build is done)
+
+
+def _started(spec: RunSpec) -> None:
+    """Tell the client that the run's loop starts now: its --run-timeout counts from here, not from the build of
+    its controller (which may take minutes for a new robot on a busy machine)."""
+    try:
+        from distributed import get_worker
+
+        get_worker().log_event(START_TOPIC, {"run_id": spec.run_id})
+    except (ImportError, ValueError):  # not on a Dask worker
+        pass
+
+
 def run_task(spec: RunSpec, into: Path | None = None) -> dict:
     """Run one sweep run; returns {"row": ..., "files": {name: bytes}, "failure": why the run loop failed, or ""}:
     the run folder's files to keep, or none when `into` names the folder to write it in (in this process). A run
@@ -137,6 +151,7 @@ def run_task(spec: RunSpec, into: Path | None = None) -> dict:
         folder = RunFolder(into or tmp / "run", replace=into is not None)
         folder.check()
         target = make_target(a["target"], scenario, sim=sim, mujoco=mujoco)
+        _started(spec)
         try:
             run_into(folder, scenario, target, a["solver"], a["target"])
         except Interrupted:
