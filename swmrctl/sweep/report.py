@@ -11,6 +11,7 @@ from pathlib import Path
 from ..errors import BadInput
 from .plan import AXES
 from .results import RESULT_COLUMNS, read_rows
+from .worker import failure_class
 
 REPORT_FILE = "report.md"
 FIGURES = "figures"
@@ -71,8 +72,9 @@ def failure_classes(rows: list[dict]) -> list[tuple[str, int, dict]]:
     for row in rows:
         if row.get("error"):
             counts["error: " + str(row["error"]).split(":")[0]].append(row)
-        elif not row.get("ok"):
-            counts[row.get("failure_class") or "unnamed"].append(row)
+        elif not row.get("ok"):  # classed again from the reasons: the classes may have grown since the run
+            reasons = (row.get("reasons") or "").split("; ")
+            counts[failure_class(reasons[0]) if reasons[0] else "unnamed"].append(row)
     return sorted(((k, len(v), v[0]) for k, v in counts.items()), key=lambda item: -item[1])
 
 

@@ -159,12 +159,19 @@ def _storage(out: Path, url: str | None):
         from optuna.storages.journal import JournalFileBackend, JournalStorage
 
         return JournalStorage(JournalFileBackend(str(out / JOURNAL)))
-    try:
-        if url.startswith("sqlite"):
-            return optuna.storages.RDBStorage(url, engine_kwargs={"connect_args": {"timeout": 60}})
-        return optuna.storages.RDBStorage(url)
-    except Exception as exc:  # a malformed URL, a driver not installed, a server not reached
-        raise BadInput(f"--storage {url}: {type(exc).__name__}: {str(exc).splitlines()[0]}") from None
+    import random
+    import time
+
+    kwargs = {"engine_kwargs": {"connect_args": {"timeout": 60}}} if url.startswith("sqlite") else {}
+    for attempt in range(6):
+        try:
+            return optuna.storages.RDBStorage(url, **kwargs)
+        except Exception as exc:  # a malformed URL, a driver not installed, a server not reached
+            # two processes that start a study at once both create its tables: the later one finds them made
+            if type(exc).__name__ in ("OperationalError", "IntegrityError") and attempt < 5:
+                time.sleep(0.5 + random.random())
+                continue
+            raise BadInput(f"--storage {url}: {type(exc).__name__}: {str(exc).splitlines()[0]}") from None
 
 
 def _feasible(trial) -> bool:

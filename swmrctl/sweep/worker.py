@@ -33,6 +33,7 @@ FAILURE_CLASSES = (
     (r"its true pose ended", "true pose off the goal"),
     (r"from the final pose \(more than control\.goal_distance", "final pose off the goal"),
     (r"off the final heading", "final heading off the goal"),
+    (r"did not come to rest", "never came to rest"),
     (r"watchdog|stalled|overrun", "watchdog"),
     (r"interrupt", "interrupted"),
 )
