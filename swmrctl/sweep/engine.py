@@ -66,7 +66,8 @@ def dask_client(opts: EngineOptions):
             client.close()
         return
     env = {k: v for k, v in os.environ.items() if k.startswith(ENV_PREFIX)}
-    with dask.config.set({"distributed.scheduler.allowed-failures": 0,
+    # worker-saturation 1: a worker is given no second run while one runs (a timed-out run's restart would kill it)
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0, "distributed.scheduler.worker-saturation": 1.0,
                           "distributed.worker.daemon": False,
                           "distributed.admin.system-monitor.gil.enabled": False}):
         cluster = LocalCluster(n_workers=opts.workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
