@@ -102,6 +102,25 @@ def test_sweep_on_a_local_cluster(tmp_path, monkeypatch):
     assert "## By trajectory" in report and (out / "figures" / "ok_rate_robot_trajectory.png").is_file()
     again = invoke("sweep", str(path), "--out", str(out))  # results there already: refused without --resume
     assert again.exit_code == 2 and "--resume" in again.output
+    (out / "report.md").unlink()
+    report = invoke("sweep", "report", str(out))
+    assert report.exit_code == 0, report.output
+    assert "## Failed runs" in (out / "report.md").read_text()
+    assert invoke("sweep", "report", str(tmp_path)).exit_code == 2  # no results there
+
+
+def test_a_run_beyond_its_timeout_is_an_error_row_and_the_sweep_goes_on(tmp_path):
+    """--run-timeout: a run still going after it (counted from its loop's start) is a row with its error, its
+    worker restarted; the next run is made by the restarted worker."""
+    path = spec(tmp_path, "robots: [tri3]\ntrajectories: [line]\nseeds: [1, 2]\n")
+    out = tmp_path / "out"
+    done = subprocess.run([*SWMRCTL, "sweep", str(path), "--out", str(out), "--workers", "1", "--run-timeout", "1",
+                           "-q"], capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stderr
+    rows = rows_of(out)
+    assert len(rows) == 2
+    for r in rows:
+        assert r["error"].startswith("timed out after 1 s (--run-timeout)") and r["ok"] == "False", r
 
 
 def test_local_workers_inherit_swmrctl_variables_and_listen_on_loopback_only(monkeypatch):
