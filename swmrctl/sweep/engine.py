@@ -5,7 +5,7 @@ comes.
 At most as many runs are in flight as the cluster has worker threads. A run's timeout counts from the moment its
 worker reports that its control loop starts (after the build of its controller, which for a new robot on a busy
 machine may take minutes; the build itself has BUILD_TIMEOUT). A run that exceeds it becomes an error row and its worker is restarted
-(the run cannot be stopped otherwise); one that kills its worker is an error row (on the local cluster the
+(a local worker's process is killed, its nanny starts another; the run cannot be stopped otherwise); one that kills its worker is an error row (on the local cluster the
 scheduler gives a task no second worker to kill); the sweep goes on. Ctrl-C stops it: what has finished has been
 handed over already.
 """
@@ -91,6 +91,24 @@ def _progress(opts: EngineOptions, total: int):
                     TimeRemainingColumn(), console=Console(stderr=True), disable=not opts.progress, transient=False)
 
 
+def _stop_workers(client, addresses: list[str], pids: dict[str, int]) -> None:
+    """Stop the workers running a timed-out run: a local one's process is killed (its nanny starts a new one; a
+    nanny's own restart may time out on a loaded machine and leave no worker), another cluster's restarted."""
+    import signal
+
+    others = []
+    for address in addresses:
+        if address in pids:
+            try:
+                os.kill(pids.pop(address), signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        else:
+            others.append(address)
+    if others:
+        client.restart_workers(workers=others, raise_for_error=False, timeout=10)
+
+
 def _error_row(spec: RunSpec, error: str, worker: str = "", wall: float | None = None) -> dict:
     from .worker import _row
 
@@ -140,10 +158,15 @@ def _run(specs, opts: EngineOptions, on_result, failed, client) -> None:
         running: dict = {}  # future -> (spec, started)
         failures = 0
         slots, slots_at = 0, 0.0
+        pids: dict[str, int] = {}  # a local worker's process, by address (a timed-out run's worker is killed)
         try:
             while pending or running:
                 if time.monotonic() - slots_at > 2.0:
-                    slots, slots_at = sum(client.nthreads().values()), time.monotonic()
+                    threads = client.nthreads()
+                    slots, slots_at = sum(threads.values()), time.monotonic()
+                    new = [address for address in threads if address not in pids]
+                    if new and opts.scheduler is None:
+                        pids.update(client.run(os.getpid, workers=new))
                 while pending and len(running) < max(slots, 0):
                     spec = pending.pop()
                     future = client.submit(run_task, spec, pure=False, key=f"run-{spec.run_id}-{time.time_ns()}")
@@ -179,8 +202,7 @@ def _run(specs, opts: EngineOptions, on_result, failed, client) -> None:
                         holders = [w for w, keys in processing.items() if future.key in keys]
                         future.cancel()
                         running.pop(future)
-                        if holders:
-                            client.restart_workers(workers=holders, raise_for_error=False, timeout=10)
+                        _stop_workers(client, holders, pids)
                         why = (f"timed out after {opts.timeout(spec):.0f} s (--run-timeout); its worker was restarted"
                                if spec.run_id in started_at else f"its loop had not started {BUILD_TIMEOUT:.0f} s "
                                "after it was submitted (the build of its controller); its worker was restarted")
