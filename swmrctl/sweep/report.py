@@ -192,7 +192,8 @@ def _print(rows: list[dict], axes: list[str], classes, path: Path) -> None:
         table = Table(title=f"by {axis}", title_justify="left")
         for i, col in enumerate(("value", "runs", "ok %", "err", "viol", "flips", "final p50 mm", "final p95 mm",
                                  "e_p avg mm")):
-            table.add_column(col, justify="left" if i == 0 else "right", overflow="fold")
+            table.add_column(col, justify="left" if i == 0 else "right", overflow="fold",
+                             min_width=14 if i == 0 else None)
         for line in axis_table(rows, axis):
             table.add_row(line[0], line[1], line[3], *line[4:])
         console.print(table)
