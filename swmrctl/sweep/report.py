@@ -185,7 +185,7 @@ def _print(rows: list[dict], axes: list[str], classes, path: Path) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    console = Console(width=min(100, Console().width or 100))
+    console = Console(width=100)
     for axis in axes:
         if len({_label(r.get(axis)) for r in rows}) < 2 and axis not in ("robot",):
             continue
