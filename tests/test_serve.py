@@ -59,7 +59,8 @@ def test_a_timed_path_keeps_its_times_from_its_first_pose():
     assert checked.timed and checked.duration == pytest.approx(5.0)
     np.testing.assert_allclose(checked.times, np.arange(11) * 0.5)
     # Its trajectory file is a samples path with its own times (no timing), read back as the track's are.
-    assert checked.trajectory("p", "path.csv") == {"name": "p", "path": {"type": "samples", "file": "path.csv"}}
+    assert checked.trajectory("p", "path.csv") == {"name": "p", "path": {"type": "samples", "file": "path.csv"},
+                                                   "smoothing": {"tolerance": 0.0}}
 
 
 def test_headings_come_from_quaternions_of_any_norm_and_tilt():

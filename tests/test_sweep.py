@@ -112,7 +112,10 @@ def test_sweep_on_a_local_cluster(tmp_path, monkeypatch):
 def test_a_run_beyond_its_timeout_is_an_error_row_and_the_sweep_goes_on(tmp_path):
     """--run-timeout: a run still going after it (counted from its loop's start) is a row with its error, its
     worker restarted; the next run is made by the restarted worker."""
-    path = spec(tmp_path, "robots: [tri3]\ntrajectories: [line]\nseeds: [1, 2]\n")
+    # a slow line (10 min of robot time, several seconds of loop at any machine speed): still going after 1 s
+    (tmp_path / "slow-line.yaml").write_text("name: slow-line\npath: {type: line, from: [0, 0], to: [20, 0]}\n"
+                                             "orientation: {mode: fixed}\ntiming: {duration: 600, profile: smooth}\n")
+    path = spec(tmp_path, f"robots: [tri3]\ntrajectories: [{tmp_path / 'slow-line.yaml'}]\nseeds: [1, 2]\n")
     out = tmp_path / "out"
     done = subprocess.run([*SWMRCTL, "sweep", str(path), "--out", str(out), "--workers", "1", "--run-timeout", "1",
                            "-q"], capture_output=True, text=True, timeout=900)

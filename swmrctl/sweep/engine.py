@@ -143,6 +143,32 @@ def run_specs(specs: list[RunSpec], opts: EngineOptions, on_result: Callable[[Ru
     return _run(specs, opts, on_result, failed, client)
 
 
+class _CtrlC:
+    """Ctrl-C as a flag the loop asks between waits: a KeyboardInterrupt raised wherever SIGINT lands could land in
+    a callback of Dask's (its GC diagnosis), where Python prints and drops it and the sweep would go on."""
+
+    def __init__(self):
+        self.asked = False
+        self._previous = None
+
+    def __enter__(self):
+        import signal
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._ask)
+        return self
+
+    def _ask(self, signum, frame) -> None:
+        self.asked = True
+
+    def __exit__(self, *exc) -> None:
+        import signal
+
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+
+
 def _run(specs, opts: EngineOptions, on_result, failed, client) -> None:
     from distributed import wait
 
@@ -152,7 +178,7 @@ def _run(specs, opts: EngineOptions, on_result, failed, client) -> None:
 
     started_at: dict[str, float] = {}  # run_id -> when its loop started (the worker's event)
     client.subscribe_topic(START_TOPIC, lambda event: started_at.setdefault(event[1]["run_id"], time.monotonic()))
-    with _progress(opts, len(specs)) as bar:
+    with _progress(opts, len(specs)) as bar, _CtrlC() as ctrl_c:
         task = bar.add_task(opts.label, total=len(specs), failed=0, running=0)
         pending = list(reversed(specs))
         running: dict = {}  # future -> (spec, started)
@@ -161,6 +187,8 @@ def _run(specs, opts: EngineOptions, on_result, failed, client) -> None:
         pids: dict[str, int] = {}  # a local worker's process, by address (a timed-out run's worker is killed)
         try:
             while pending or running:
+                if ctrl_c.asked:
+                    raise KeyboardInterrupt
                 if time.monotonic() - slots_at > 2.0:
                     threads = client.nthreads()
                     slots, slots_at = sum(threads.values()), time.monotonic()
