@@ -22,8 +22,8 @@ if TYPE_CHECKING:
     from .config import RobotConfig, TrajectoryConfig
     from .controller import Controller
     from .interfaces import Target
-    from .run import LogSink, RunLog
-    from .run_folder import RunFolder
+    from .run.folder import RunFolder
+    from .run.loop import LogSink, RunLog
     from .tracker import Tracker
     from .trajectory import Reference
 
@@ -121,8 +121,8 @@ def execute(scenario: Scenario, target: Target, solver: str, target_name: str, p
     and the summary of the steps so far. keep_rows: keep every step's objects in log.rows. options: the
     command's options, for the summary's `provenance` (swmrctl.provenance)."""
     from .provenance import provenance
-    from .run import LoopFailed, run_loop
-    from .run_summary import summarize
+    from .run.loop import LoopFailed, run_loop
+    from .run.summary import summarize
 
     started = time.time()
 
@@ -163,8 +163,8 @@ def run_into(folder: RunFolder, scenario: Scenario, target: Target, solver: str,
     """`execute` into a checked run folder, which is written whether the run succeeds or fails: the input copies,
     log.csv as the run goes, summary.json. Raises BadInput (the folder cannot be prepared; nothing moved) or
     RunFailed (the robot brought to rest; the folder written)."""
-    from .run import LoopFailed
-    from .run_folder import ROBOT_COPY, TRAJECTORY_COPY
+    from .run.folder import ROBOT_COPY, TRAJECTORY_COPY
+    from .run.loop import LoopFailed
 
     inputs = {ROBOT_COPY: Path(scenario.robot.source), TRAJECTORY_COPY: Path(scenario.trajectory.source)}
     samples = getattr(scenario.trajectory.path, "file", None)  # held resolved: where build_reference read it
@@ -172,7 +172,7 @@ def run_into(folder: RunFolder, scenario: Scenario, target: Target, solver: str,
         inputs[Path(samples).name] = Path(samples)
     from functools import partial
 
-    from .run import icr_world
+    from .run.loop import icr_world
 
     sink = folder.start(inputs, scenario.robot.n, icr=partial(icr_world, scenario.tracker))
     try:
@@ -316,7 +316,7 @@ def _check_reference(scenario: Scenario, strict: bool) -> None:
 
 def _run_folder(opts: TrackOptions, scenario: Scenario) -> RunFolder:
     """The run's folder (`--out`, or a new one under runs/), checked: BadInput if it cannot be used."""
-    from .run_folder import RunFolder, new_run_dir
+    from .run.folder import RunFolder, new_run_dir
 
     if opts.force and opts.out is None:
         raise BadInput("--force replaces the run folder that --out names; without --out every run gets a new one")
@@ -330,7 +330,7 @@ def _run_folder(opts: TrackOptions, scenario: Scenario) -> RunFolder:
 
 
 def _show(summary: dict, out: Path) -> None:
-    from .summary_table import print_summary
+    from .run.table import print_summary
 
     print_summary(summary, out)
     if "physics" in summary:
@@ -349,7 +349,7 @@ def _warn(message: str) -> None:
 
 def _dry_run(scenario: Scenario, target: Target) -> None:
     """One control step on the measured robot, printed instead of sent."""
-    from .run import clamp_command
+    from .run.loop import clamp_command
 
     meas = target.measure()
     raw, info = scenario.tracker.step(meas)

@@ -2,7 +2,7 @@
 
 Each backend drives the same scenario in the simulator in this one process; the figures are the
 wall time per control step (what `timing_ms.step_*` of a run reports) and its phases, named as in
-log.csv and summary.json (see `swmrctl.log_schema`): stg (the reference at the nodes, Algorithm 1
+log.csv and summary.json (see `swmrctl.run.log_schema`): stg (the reference at the nodes, Algorithm 1
 from the measured state, shift and packing), linearise (the backend's QP data), solve (the backend's
 solve) and rest (FSM, wheel-command mapping, clamping).
 

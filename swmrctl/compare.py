@@ -83,7 +83,7 @@ def _run_one(robot: str, trajectory: str, solver: str, folder: Path, controller:
     """Track once with `solver` and `controller` into `folder` (an earlier run folder there replaced whole);
     (summary, '') or (None, why the run failed)."""
     from .app import build_scenario, make_target, run_into
-    from .run_folder import RunFolder
+    from .run.folder import RunFolder
 
     try:
         scenario = build_scenario(robot, trajectory, solver, controller=controller)

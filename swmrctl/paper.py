@@ -29,7 +29,7 @@ from hw.targets import TARGETS
 from .baselines import CONTROLLERS
 from .errors import BadInput, Interrupted, RunFailed
 from .interfaces import install_hint
-from .log_schema import SUMMARY_FILE
+from .run.log_schema import SUMMARY_FILE
 
 TABLE2_TARGETS = ("sim", "mujoco")  # the targets Table II is measured on, those installed (module docstring)
 # The package a target needs beyond the core's, from the targets' registry.
@@ -154,7 +154,7 @@ def _make(run: PaperRun, scenarios: Scenarios, folder: Path) -> str:
     """Track the run into its folder (replaced whole); '' or why it failed (its folder then holds the steps run,
     marked failed)."""
     from .app import build_scenario, make_target, run_into
-    from .run_folder import RunFolder
+    from .run.folder import RunFolder
 
     scenario = build_scenario(scenarios.robot, scenarios.trajectory(run.role), scenarios.solver,
                               controller=run.controller, without=run.without)
@@ -250,7 +250,7 @@ def _number(value, pattern: str = "{:.3f}") -> str:
 
 
 def _ablation_markdown(loaded: dict, failures: dict) -> list[str]:
-    from .run_summary import never_tracked
+    from .run.summary import never_tracked
 
     lines = ["## The ablations of Sect. IV", ""]
     full, without_stopping = loaded.get(QUICK), loaded.get(WITHOUT_STOPPING)

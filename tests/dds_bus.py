@@ -539,7 +539,7 @@ def stop_tests(trajectory: Callable[[Path], Path]) -> tuple[Callable, Callable]:
         from hw.ros2_control import Ros2Control
         from swmrctl.app import build_scenario
         from swmrctl.errors import RunFailed
-        from swmrctl.run import run_loop
+        from swmrctl.run.loop import run_loop
 
         commands, states = drive_command_spy(bus), bus.spy("joint_states", JointState)
         bus.start_fake()

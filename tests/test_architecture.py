@@ -18,7 +18,7 @@ PACKAGES = ("swmrctl", "solvers", "hw", "trajectories")
 # Bottom to top; a module may import its own layer and the ones below.
 LAYERS = [
     ("interfaces", ["swmrctl", "swmrctl.interfaces", "swmrctl.kinematics", "swmrctl.config", "swmrctl.config.*",
-                    "swmrctl.log_schema", "trajectories", "hw.robots"]),
+                    "swmrctl.run.log_schema", "trajectories", "hw.robots"]),
     ("estimation and model", ["swmrctl.estimation", "swmrctl.model", "swmrctl.trajectory", "swmrctl.reference_table",
                               "swmrctl.compiled", "swmrctl.path_fit", "swmrctl.timing", "swmrctl.feasibility"]),
     ("optimal control problem", ["swmrctl.ocp", "swmrctl.ocp_constraints", "swmrctl.ocp_qp",
@@ -104,7 +104,7 @@ def test_report_reads_run_folders_only():
     for module in MODULES:
         if module.startswith("swmrctl.report"):
             outside = {m for m in GRAPH[module] if not m.startswith("swmrctl.report")}
-            assert outside <= {"swmrctl", "swmrctl.log_schema", "swmrctl.interfaces"}, (module, outside)
+            assert outside <= {"swmrctl", "swmrctl.run.log_schema", "swmrctl.interfaces"}, (module, outside)
 
 
 def test_no_import_cycle():
@@ -133,5 +133,5 @@ def test_no_import_cycle():
 def test_the_layer_check_catches_an_upward_import(tmp_path):
     """The check itself can fail: a model module that imported the tracker would be caught."""
     assert layer_of("swmrctl.tracker") > layer_of("swmrctl.model")
-    assert layer_of("hw.sim") < layer_of("swmrctl.run")
+    assert layer_of("hw.sim") < layer_of("swmrctl.run.loop")
     assert layer_of("swmrctl.interfaces") == 0

@@ -16,7 +16,7 @@ from swmrctl.baselines.kinematic import TwistFollower
 from swmrctl.config import load_robot
 from swmrctl.interfaces import State
 from swmrctl.kinematics import WheelKinematics
-from swmrctl.log_schema import LOG_FILE, SUMMARY_FILE
+from swmrctl.run.log_schema import LOG_FILE, SUMMARY_FILE
 from swmrctl.tracker import fsm
 
 from conftest import FULL_RUN, invoke, shipped_data, write_yaml

@@ -21,8 +21,8 @@ from swmrctl.app import build_scenario
 from swmrctl.estimation import WheelOdometry
 from swmrctl.interfaces import State, Target, WheelCommand
 from swmrctl.kinematics import WheelKinematics, wrap_angle
-from swmrctl.run import run_loop
-from swmrctl.run_summary import summarize
+from swmrctl.run.loop import run_loop
+from swmrctl.run.summary import summarize
 
 from conftest import FULL_RUN, ROOT, run_in_sim, with_approaches
 

@@ -13,7 +13,7 @@ import pytest
 from swmrctl.app import build_scenario, execute, make_target
 from swmrctl.errors import RunFailed
 from swmrctl.interfaces import Target
-from swmrctl.run import LoopFailed
+from swmrctl.run.loop import LoopFailed
 from swmrctl.tracker import rest
 from test_nmpc import FailingBackend
 
@@ -186,7 +186,7 @@ def test_the_20_hz_rounded_figure_eight_rests_within_3_s_of_its_failure(tmp_path
     from conftest import invoke, write_file
 
     from swmrctl.config import load_trajectory
-    from swmrctl.log_schema import read_log
+    from swmrctl.run.log_schema import read_log
     from swmrctl.trajectory import build_reference
 
     ref = build_reference(load_trajectory("lemniscate"))

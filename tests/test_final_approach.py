@@ -10,8 +10,8 @@ from swmrctl.config import load_robot, load_trajectory
 from swmrctl.controller import Controller
 from swmrctl.interfaces import State
 from swmrctl.kinematics import WheelKinematics, integrate_pose, pose_errors
-from swmrctl.run import run_loop
-from swmrctl.run_summary import summarize
+from swmrctl.run.loop import run_loop
+from swmrctl.run.summary import summarize
 from swmrctl.tracker import Tracker
 from swmrctl.tracker.final_approach import plan
 from swmrctl.trajectory import build_reference

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from swmrctl.interfaces import State
-from swmrctl.log_schema import REQUIRED_COLUMNS, LogError, log_columns, read_log
+from swmrctl.run.log_schema import REQUIRED_COLUMNS, LogError, log_columns, read_log
 
 
 def write(path, header, rows):

@@ -41,7 +41,7 @@ from hw.ros_types import (  # noqa: E402
 from swmrctl.app import build_scenario  # noqa: E402
 from swmrctl.config import load_robot  # noqa: E402
 from swmrctl.errors import RunFailed  # noqa: E402
-from swmrctl.run import run_loop  # noqa: E402
+from swmrctl.run.loop import run_loop  # noqa: E402
 
 from conftest import FULL_RUN, ROOT, edited, invoke, shipped_text, write_file  # noqa: E402
 from test_baselines import short_line  # noqa: E402

@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 import yaml
 
-from swmrctl import run_folder
-from swmrctl.log_schema import read_log
-from swmrctl.run_folder import LogWriter, safe_name
+from swmrctl.run import folder as run_folder
+from swmrctl.run.folder import LogWriter, safe_name
+from swmrctl.run.log_schema import read_log
 from swmrctl.tracker import Tracker
 
 from conftest import FULL_RUN, edited, invoke, run_in_sim, shipped_data, shipped_text, write_file, write_yaml
@@ -84,7 +84,7 @@ def test_the_infeasible_circle_names_both_final_errors(tmp_path):
 def test_a_flip_or_a_clamp_alone_fails_a_run_that_ended_on_the_pose():
     """The rule of the summary: a tracked run's summary with steering flips or clamped commands put in is failed,
     each criterion named with its count; the two final errors, within goal_distance / goal_angle, are not."""
-    from swmrctl.run_summary import result
+    from swmrctl.run.summary import result
 
     scenario, log, summary = run_in_sim("mpo700", "line")
     assert summary["result"] == {"ok": True, "reasons": [], "completed": True}

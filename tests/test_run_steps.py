@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from swmrctl import run_steps
-from swmrctl.run_steps import Reservoir
+from swmrctl.run import steps as run_steps
+from swmrctl.run.steps import Reservoir
 
 
 def test_a_reservoir_keeps_every_value_up_to_its_size_then_a_uniform_sample():

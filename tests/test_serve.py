@@ -85,7 +85,7 @@ def test_a_requested_stop_brings_the_base_to_rest_by_the_stop_planner(when):
     from swmrctl.app import build_scenario
     from swmrctl.interfaces import State
     from swmrctl.kinematics import WheelKinematics
-    from swmrctl.run import run_loop
+    from swmrctl.run.loop import run_loop
     from swmrctl.serve.stops import StoppableTracker
 
     scenario = build_scenario("mpo700", "quick-slalom", "clarabel-rti")

@@ -93,8 +93,8 @@ def test_measurement_noise_is_seeded():
 
 def test_the_true_pose_is_logged_beside_the_noisy_estimate(tmp_path):
     from swmrctl.app import build_scenario, make_target, run_into
-    from swmrctl.log_schema import TRUE_POSE_COLUMNS, read_log
-    from swmrctl.run_folder import RunFolder
+    from swmrctl.run.folder import RunFolder
+    from swmrctl.run.log_schema import TRUE_POSE_COLUMNS, read_log
 
     scenario = build_scenario("mpo700", "line", "clarabel-rti")
     target = make_target("sim", scenario, sim=SimOptions(noise_position=0.002, seed=3))

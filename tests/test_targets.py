@@ -19,7 +19,7 @@ from hw.sim import SimOptions, Simulator
 from swmrctl import __version__
 from swmrctl.cli import app
 from swmrctl.interfaces import Measurement, Target, TargetUnavailable, WheelCommand
-from swmrctl.log_schema import deadline_misses
+from swmrctl.run.log_schema import deadline_misses
 
 runner = CliRunner()
 
@@ -149,7 +149,7 @@ def test_a_run_says_how_it_was_made(tmp_path):
 
 
 def test_the_default_run_folder_names_the_target(tmp_path, monkeypatch):
-    from swmrctl.run_folder import new_run_dir
+    from swmrctl.run.folder import new_run_dir
 
     assert new_run_dir(tmp_path, "mpo700", "line", "clarabel-rti", "mujoco").name.endswith(
         "-mpo700-line-clarabel-rti-mujoco")
@@ -168,8 +168,8 @@ def test_log_icr_cells_are_empty_beyond_the_stated_distance():
     """log.csv's icr_x, icr_y are empty at infinity (docs/files.md): here, beyond ICR_AT_INFINITY from the base."""
     from types import SimpleNamespace
 
-    from swmrctl.log_schema import ICR_AT_INFINITY
-    from swmrctl.run_folder import _near
+    from swmrctl.run.log_schema import ICR_AT_INFINITY
+    from swmrctl.run.folder import _near
 
     steps = [(SimpleNamespace(info=SimpleNamespace(chi=np.array([x, 0.0, 0.0]))), 0.0, 0.0) for x in (0.0, 5.0, 0.0)]
     icr = np.array([[ICR_AT_INFINITY - 1.0, 0.0], [5.0, ICR_AT_INFINITY + 1.0], [np.nan, np.nan]])

@@ -8,8 +8,8 @@ import pytest
 
 from hw.sim import SimOptions
 from swmrctl.interfaces import Bounds, Measurement, State, WheelCommand
-from swmrctl.run import RunLog, StepRow, clamp_command
-from swmrctl.run_summary import summarize
+from swmrctl.run.loop import RunLog, StepRow, clamp_command
+from swmrctl.run.summary import summarize
 from swmrctl.tracker import Tracker
 
 from conftest import FULL_RUN, PAPER, run_in_sim, shipped_data, write_file, write_yaml

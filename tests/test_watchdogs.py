@@ -25,7 +25,7 @@ from hw.ros_types import Float64MultiArray, JointState, JointTrajectory, Odometr
 from swmrctl.app import build_scenario  # noqa: E402
 from swmrctl.config import load_robot  # noqa: E402
 from swmrctl.errors import RunFailed  # noqa: E402
-from swmrctl.run import run_loop  # noqa: E402
+from swmrctl.run.loop import run_loop  # noqa: E402
 
 from conftest import edited, shipped_text, write_file  # noqa: E402
 from test_mpo700 import ROBOT as MPO700, bus, drive_velocities, moving  # noqa: E402,F401  (bus: the fixture)

@@ -17,7 +17,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Polygon
 
 from ..interfaces import State
-from ..log_schema import deadline_misses
+from ..run.log_schema import deadline_misses
 from .run import Run
 from .timeline import (  # noqa: F401  (ICR_INFINITY_COLOUR, KAPPA_INFINITY, STATE_COLOURS, icr_at_infinity: for readers)
     ICR_INFINITY_COLOUR, KAPPA_INFINITY, PERIOD_STYLE, STATE_COLOURS, STRIP_HEIGHT, ablation, add_strip, icr_at_infinity,

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..log_schema import (LIMIT_KEYS, LOG_FILE, SUMMARY_FILE, TRACKING_KEYS, TRACKING_TRUE, TRUE_POSE_COLUMNS, LogError,
-                          read_log)
+from ..run.log_schema import (LIMIT_KEYS, LOG_FILE, SUMMARY_FILE, TRACKING_KEYS, TRACKING_TRUE, TRUE_POSE_COLUMNS,
+                              LogError, read_log)
 
 # The true pose "differs" from the one the controller was fed when they are further apart than this [m, rad].
 TRUTH_TOLERANCE = 1e-6

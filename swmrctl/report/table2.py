@@ -13,7 +13,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..log_schema import TRACKING_KEYS
+from ..run.log_schema import TRACKING_KEYS
 from .run import Run
 
 PAPER_LABEL = "paper (hardware, odometry)"

@@ -1,7 +1,7 @@
 """What a followed path's run shows as it goes: its run folder's log sink, teed to the streams (the reference
 pose and the NMPC's plan every step, hw/ros_streams.py) and to the bag (swmrctl.bag), row by row.
 
-ObservedFolder is the run folder of `track` (swmrctl.run_folder.RunFolder) whose log sink is a Tee, and whose
+ObservedFolder is the run folder of `track` (swmrctl.run.folder.RunFolder) whose log sink is a Tee, and whose
 summary.json keeps what serve made of the path (`serve`: its stamp, frame, timing, and why it was stopped).
 """
 
@@ -12,12 +12,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..run import StepRow
-from ..run_folder import LogWriter, RunFolder
+from ..run.folder import LogWriter, RunFolder
+from ..run.loop import StepRow
 
 
 class Tee:
-    """A log sink (swmrctl.run.LogSink) that writes each step to the run's log, then hands it to `observe`."""
+    """A log sink (swmrctl.run.loop.LogSink) that writes each step to the run's log, then hands it to `observe`."""
 
     def __init__(self, log: LogWriter, observe):
         self.log = log

@@ -89,8 +89,9 @@ class Server:
         self.streams = Streams(bus, recorder, stamp)
         # What a run imports, imported now: between the robot's last step at rest and its run's first step nothing
         # may take long (a first import took 0.15 s on a loaded machine, and the loop's watchdog trips at 0.1 s).
-        from .. import app, run, run_folder, run_summary, trajectory  # noqa: F401
+        from .. import app, trajectory  # noqa: F401
         from ..config import samples  # noqa: F401
+        from ..run import folder, loop, summary  # noqa: F401
         self.period = 1.0 / robot.control.rate_hz
         lo, hi = robot.bounds.drive_acceleration
         self.acceleration = min(-lo, hi)
@@ -253,7 +254,7 @@ class Server:
         """The run of a path: its trajectory file and samples, its reference and tracker, its run folder; or why
         it cannot be followed."""
         from ..config import ConfigError, trajectory_from_dict
-        from ..run_folder import safe_name
+        from ..run.folder import safe_name
         from ..trajectory import build_reference
         from .stops import StoppableTracker
 
@@ -391,7 +392,7 @@ class Server:
 def final_errors(summary: dict) -> dict | None:
     """The run's final errors for the status: the pose fed to the controller against the path's final pose
     [m, rad] (and the true pose's on a simulator)."""
-    from ..log_schema import FINAL_TRUE
+    from ..run.log_schema import FINAL_TRUE
 
     if "final" not in summary:
         return None

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import time
 
-from ..run_folder import RunFolder
+from ..run.folder import RunFolder
 from .observed import Streams, Tee
 
 ROS_TARGETS = ("mpo700", "ros2-control")

@@ -3,7 +3,7 @@ when the run starts, log.csv written as the run goes, summary.json last, whether
 
 log.csv is streamed: each step's row is formatted when it happens and the rows go to the file about once a
 second (FLUSH_INTERVAL), so that the log never stays in memory and a run cut short keeps what it ran. A write
-that fails (a full disk) ends the run (swmrctl.run.LogWriteFailed: the robot is brought to rest); the file is cut
+that fails (a full disk) ends the run (swmrctl.run.loop.LogWriteFailed: the robot is brought to rest); the file is cut
 back to its last whole row, and the summary covers the rows it holds.
 """
 
@@ -23,9 +23,9 @@ from typing import Callable
 
 import numpy as np
 
-from .errors import BadInput, RunFailed
+from ..errors import BadInput, RunFailed
 from .log_schema import ICR_AT_INFINITY, LOG_FILE, SUMMARY_FILE, TRUE_POSE_COLUMNS, log_columns
-from .run import LogWriteFailed, StepRow
+from .loop import LogWriteFailed, StepRow
 
 FLUSH_INTERVAL = 1.0  # s between writes of log.csv
 FORMAT_BATCH = 64  # steps formatted together (their ICRs in one batch), as the run goes
@@ -94,9 +94,9 @@ def _near(icr: np.ndarray, steps: list) -> list:
 
 
 class LogWriter:
-    """log.csv of an n-wheeled robot, row by row (swmrctl.run.LogSink). `rows`: the rows on disk; `error`: why
+    """log.csv of an n-wheeled robot, row by row (swmrctl.run.loop.LogSink). `rows`: the rows on disk; `error`: why
     a write failed (None: none did). `icr`: the ICR in the world of each of a list of steps, NaN where there is
-    none (swmrctl.run.icr_world), asked for a second's worth of steps at a time; None: the ICR columns empty."""
+    none (swmrctl.run.loop.icr_world), asked for a second's worth of steps at a time; None: the ICR columns empty."""
 
     def __init__(self, path: Path, n: int, icr: Callable[[list[StepRow]], np.ndarray] | None = None):
         self.path, self.n, self.icr = path, n, icr

@@ -7,12 +7,12 @@ import math
 
 import numpy as np
 
-from .interfaces import State
-from .kinematics import pose_errors
+from ..interfaces import State
+from ..kinematics import pose_errors
+from ..tracker import Tracker
 from .log_schema import FINAL_TRUE, LIMIT_KEYS, MOVING_ENDED_BY, TRACKING_TRUE
-from .run import RunLog
-from .run_steps import END_WINDOW, FLIP_THRESHOLD, LATE_FACTOR
-from .tracker import Tracker
+from .loop import RunLog
+from .steps import END_WINDOW, FLIP_THRESHOLD, LATE_FACTOR
 
 PERSISTENTLY_LATE = 0.05  # of the steps: more late ones than this, and the run says its steps miss the period
 
@@ -145,7 +145,7 @@ def near_singularity(summary: dict) -> bool:
 def never_tracked(summary: dict) -> str | None:
     """Why the run failed when Moving ended at its first step for want of any plan (the NMPC failed from the
     start: the paper's run without Starting), else None."""
-    from .tracker.fsm import NO_PLAN, NO_PLAN_SAFETY_STOP
+    from ..tracker.fsm import NO_PLAN, NO_PLAN_SAFETY_STOP
 
     if summary.get("moving_ended_by") not in (NO_PLAN, NO_PLAN_SAFETY_STOP) or "Moving" in summary["fsm_states"]:
         return None  # Moving commanded the wheels at least once
@@ -164,7 +164,7 @@ def result(summary: dict, tracker: Tracker, log: RunLog) -> dict:
     control.goal_distance / goal_angle (the pose fed to the controller; and, on a target that knows it, sim or
     mujoco, the true pose: on a robot it is not known), when a wheel flipped, or when a command had to be clamped
     to the limits."""
-    from .tracker.fsm import NO_PLAN, NO_PLAN_SAFETY_STOP
+    from ..tracker.fsm import NO_PLAN, NO_PLAN_SAFETY_STOP
 
     ctl = tracker.ctl
     reasons = [why for why in (log.failure, log.log_failure) if why]

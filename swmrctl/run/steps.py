@@ -1,7 +1,7 @@
 """What a run keeps of every control step for its summary, in bounded memory: running sums, extremes and counts,
 a bounded reservoir of each timing for its percentiles, and the last WINDOW steps whole (what a log cut short by a
 full disk may take back: RunLog.truncate). A run of an hour keeps what a run of a minute does (docs/files.md);
-log.csv has every step, written as the run goes (swmrctl.run_folder). With `keep` (tests, the benchmark) every
+log.csv has every step, written as the run goes (swmrctl.run.folder). With `keep` (tests, the benchmark) every
 step's floats are kept besides, column by column."""
 
 from __future__ import annotations
@@ -13,8 +13,8 @@ from collections import deque
 
 import numpy as np
 
-from .interfaces import State
-from .kinematics import pose_errors
+from ..interfaces import State
+from ..kinematics import pose_errors
 
 FLIP_THRESHOLD = 0.5  # rad in one step
 END_WINDOW = 2.0  # s: the summary's end_of_run covers the reference's last seconds and what follows them
@@ -173,8 +173,8 @@ class StepRecord:
         return self._done.count + len(self._window)
 
     def add(self, row, violated: bool, failures: int, fallbacks: int, end_window: bool = False) -> tuple[float, float]:
-        """Take one step (a swmrctl.run.StepRow; `end_window`: it is in the summary's end-of-run window); returns its
-        (e_p, e_theta), which log.csv has too."""
+        """Take one step (a swmrctl.run.loop.StepRow; `end_window`: it is in the summary's end-of-run window);
+        returns its (e_p, e_theta), which log.csv has too."""
         info, raw = row.info, row.raw
         period, rates = self.period, raw.steer_rate.tolist()  # a handful of numbers: plain floats, no ufuncs
         end = [b + period * w for b, w in zip(raw.beta.tolist(), rates)]

@@ -1,5 +1,5 @@
-"""One tracking run: the control loop. Every step goes to the run's StepRecord (swmrctl.run_steps: what the
-summary is made of, swmrctl.run_summary) and, as it happens, to a log sink (swmrctl.run_folder.LogWriter: log.csv);
+"""One tracking run: the control loop. Every step goes to the run's StepRecord (swmrctl.run.steps: what the
+summary is made of, swmrctl.run.summary) and, as it happens, to a log sink (swmrctl.run.folder.LogWriter: log.csv);
 the steps' objects stay in memory only when a caller asks for them (keep_rows)."""
 
 from __future__ import annotations
@@ -15,10 +15,10 @@ from typing import Callable, Protocol
 
 import numpy as np
 
-from .errors import RunFailed
-from .interfaces import Bounds, Measurement, State, Target, WheelCommand
-from .run_steps import END_WINDOW, VIOLATION_TOLERANCE, StepRecord
-from .tracker import StepInfo, Tracker
+from ..errors import RunFailed
+from ..interfaces import Bounds, Measurement, State, Target, WheelCommand
+from ..tracker import StepInfo, Tracker
+from .steps import END_WINDOW, VIOLATION_TOLERANCE, StepRecord
 
 
 
@@ -34,7 +34,7 @@ class StepRow:
 
 
 class LogSink(Protocol):
-    """Where the loop writes every step as it happens (swmrctl.run_folder.LogWriter)."""
+    """Where the loop writes every step as it happens (swmrctl.run.folder.LogWriter)."""
 
     def write(self, row: StepRow, e_p: float, e_theta: float) -> None: ...
 
@@ -122,7 +122,7 @@ def clamp_command(cmd: WheelCommand, u: np.ndarray, bounds: Bounds) -> tuple[Whe
 def icr_world(tracker: Tracker, rows: list[StepRow]) -> np.ndarray:
     """(len(rows), 2): where each step's commanded wheels put the ICR in the world (seen from the step's pose
     estimate); NaN where they admit none (as Tracker.has_icr; or NoICR), or it is at infinity. The steps in one
-    batch: the log's diagnostic, not the controller's (a second's worth at a time, swmrctl.run_folder.LogWriter)."""
+    batch: the log's diagnostic, not the controller's (a second's worth at a time, swmrctl.run.folder.LogWriter)."""
     beta = np.array([r.cmd.beta for r in rows])
     chi = np.array([r.info.chi[:3] for r in rows])
     kin = tracker.kinematics

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .interfaces import State
+from ..interfaces import State
 
 SUMMARY_FILE = "summary.json"
 LOG_FILE = "log.csv"
