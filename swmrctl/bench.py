@@ -39,7 +39,7 @@ def _machine() -> str:
 
 def _run(robot: str, trajectory: str, solver: str) -> dict:
     """One run of `solver` in the simulator: its build time and each Moving step's phases."""
-    from .app import build_scenario, execute, make_target
+    from .scenario import build_scenario, execute, make_target
     from .interfaces import State
 
     t0 = time.perf_counter()
@@ -244,7 +244,7 @@ def scaling(robot: str = ROBOT, solvers=None, trajectory: str = TRAJECTORY, hori
 _FIRST_STEP = """
 import time, sys
 t0 = time.perf_counter()
-from swmrctl.app import build_scenario, make_target
+from swmrctl.scenario import build_scenario, make_target
 robot, trajectory, solver = sys.argv[1:4]
 sc = build_scenario(robot, trajectory, solver)
 target = make_target("sim", sc)

@@ -119,7 +119,7 @@ def track(
 ) -> None:
     """Track a trajectory with FSM + NMPC and write the run folder (summary.json, log.csv). Exit status 0: the
     trajectory was tracked; 1: the run failed or did not track it (the summary's result says why); 2: bad input."""
-    from .app import TrackOptions, track_command
+    from .track import TrackOptions, track_command
 
     with _exit_status():
         track_command(

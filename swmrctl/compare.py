@@ -68,7 +68,7 @@ def _check_installed(names: list[str]) -> None:
 
 def resolve_controllers(spec: str) -> list[str]:
     """'a,b,...' of baselines.CONTROLLERS (or 'all'); raises BadInput for an unknown one."""
-    from .app import check_controller
+    from .scenario import check_controller
     from .baselines import CONTROLLERS
 
     names = list(CONTROLLERS) if spec.strip() == "all" else [name.strip() for name in spec.split(",") if name.strip()]
@@ -82,7 +82,7 @@ def resolve_controllers(spec: str) -> list[str]:
 def _run_one(robot: str, trajectory: str, solver: str, folder: Path, controller: str = "nmpc") -> tuple[dict | None, str]:
     """Track once with `solver` and `controller` into `folder` (an earlier run folder there replaced whole);
     (summary, '') or (None, why the run failed)."""
-    from .app import build_scenario, make_target, run_into
+    from .scenario import build_scenario, make_target, run_into
     from .run.folder import RunFolder
 
     try:

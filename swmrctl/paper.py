@@ -153,7 +153,7 @@ def _finished(folder: Path, run: PaperRun) -> bool:
 def _make(run: PaperRun, scenarios: Scenarios, folder: Path) -> str:
     """Track the run into its folder (replaced whole); '' or why it failed (its folder then holds the steps run,
     marked failed)."""
-    from .app import build_scenario, make_target, run_into
+    from .scenario import build_scenario, make_target, run_into
     from .run.folder import RunFolder
 
     scenario = build_scenario(scenarios.robot, scenarios.trajectory(run.role), scenarios.solver,

@@ -66,7 +66,7 @@ def run_in_sim(
 ):
     """(scenario, log, summary) of a run to rest in the simulator, ideal unless `sim` says otherwise;
     `wrap_backend` replaces the NMPC's backend by wrap_backend(backend)."""
-    from swmrctl.app import build_scenario, execute, make_target
+    from swmrctl.scenario import build_scenario, execute, make_target
 
     scenario = build_scenario(robot, trajectory, solver)
     if wrap_backend is not None:

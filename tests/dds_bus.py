@@ -537,7 +537,7 @@ def stop_tests(trajectory: Callable[[Path], Path]) -> tuple[Callable, Callable]:
     def controller_fails(bus, monkeypatch):
         from hw.mpo700 import Mpo700
         from hw.ros2_control import Ros2Control
-        from swmrctl.app import build_scenario
+        from swmrctl.scenario import build_scenario
         from swmrctl.errors import RunFailed
         from swmrctl.run.loop import run_loop
 

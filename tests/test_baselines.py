@@ -10,7 +10,7 @@ import json
 import numpy as np
 import pytest
 
-from swmrctl.app import build_scenario, execute, make_target
+from swmrctl.scenario import build_scenario, execute, make_target
 from swmrctl.baselines import CONTROLLERS
 from swmrctl.baselines.kinematic import TwistFollower
 from swmrctl.config import load_robot

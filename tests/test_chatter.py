@@ -17,7 +17,7 @@ import yaml
 
 from hw.fake_robot import DRIVER_LIMITS
 from hw.sim import SimOptions, Simulator
-from swmrctl.app import build_scenario
+from swmrctl.scenario import build_scenario
 from swmrctl.estimation import WheelOdometry
 from swmrctl.interfaces import State, Target, WheelCommand
 from swmrctl.kinematics import WheelKinematics, wrap_angle

@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from swmrctl.app import build_scenario, execute, make_target
+from swmrctl.scenario import build_scenario, execute, make_target
 from swmrctl.errors import RunFailed
 from swmrctl.interfaces import Target
 from swmrctl.run.loop import LoopFailed

@@ -23,7 +23,7 @@ def nothing_moves(monkeypatch):
     def refuse(*args, **kwargs):
         raise AssertionError("a target was made")
 
-    monkeypatch.setattr("swmrctl.app.make_target", refuse)
+    monkeypatch.setattr("swmrctl.scenario.make_target", refuse)
 
 
 @pytest.mark.parametrize("value, shown", [("-1", "got -1"), ("9" * 400, "got a number of 400 digits"),

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from hw.sim import SimOptions
-from swmrctl.app import build_scenario, execute, make_target
+from swmrctl.scenario import build_scenario, execute, make_target
 from swmrctl.tracker.reduced_state import ReducedState
 
 QUARTER_TURN = """\

@@ -38,7 +38,7 @@ from hw.ros_types import (  # noqa: E402
     Odometry,
     dds_topic,
 )
-from swmrctl.app import build_scenario  # noqa: E402
+from swmrctl.scenario import build_scenario  # noqa: E402
 from swmrctl.config import load_robot  # noqa: E402
 from swmrctl.errors import RunFailed  # noqa: E402
 from swmrctl.run.loop import run_loop  # noqa: E402

@@ -3,7 +3,7 @@
 import numpy as np
 
 from solvers.base import Solution
-from swmrctl.app import build_scenario
+from swmrctl.scenario import build_scenario
 
 from conftest import FULL_RUN, run_in_sim
 

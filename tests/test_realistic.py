@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from hw.sim import SimOptions
-from swmrctl.app import build_scenario, execute, make_target
+from swmrctl.scenario import build_scenario, execute, make_target
 from swmrctl.interfaces import Measurement, State
 from swmrctl.tracker import Tracker
 

@@ -195,7 +195,7 @@ def no_target(monkeypatch):
     def refuse(*args, **kwargs):
         raise AssertionError("a target was made")
 
-    monkeypatch.setattr("swmrctl.app.make_target", refuse)
+    monkeypatch.setattr("swmrctl.scenario.make_target", refuse)
 
 
 def test_an_existing_run_folder_is_refused_before_anything_moves(tmp_path, no_target):
@@ -335,7 +335,7 @@ def test_the_log_goes_to_disk_about_once_a_second(tmp_path, monkeypatch):
 
 
 def test_a_run_keeps_no_step_objects_unless_asked(tmp_path):
-    from swmrctl.app import build_scenario, execute, make_target
+    from swmrctl.scenario import build_scenario, execute, make_target
 
     scenario = build_scenario("duo2", "line", "clarabel-rti")
     log, summary = execute(scenario, make_target("sim", scenario), "clarabel-rti", "sim")
@@ -387,7 +387,7 @@ def test_runs_folder_names_keep_the_time_first(tmp_path):
     assert path.parent == tmp_path and path.name.endswith("-.._r-t-s-sim") and path.name[:8] == time.strftime("%Y%m%d")
 
 
-@pytest.mark.parametrize("where", ["swmrctl.app.build_scenario", "swmrctl.app.make_target"])
+@pytest.mark.parametrize("where", ["swmrctl.scenario.build_scenario", "swmrctl.scenario.make_target"])
 def test_ctrl_c_outside_a_run_exits_130_and_leaves_no_folder(tmp_path, monkeypatch, where):
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt

@@ -82,7 +82,7 @@ def test_a_requested_stop_brings_the_base_to_rest_by_the_stop_planner(when):
     deceleration bound and the run ends at rest, short of the reference's end, no wheel beyond its limits; told to
     stop at rest (NoICR) it ends there."""
     from hw.sim import Simulator
-    from swmrctl.app import build_scenario
+    from swmrctl.scenario import build_scenario
     from swmrctl.interfaces import State
     from swmrctl.kinematics import WheelKinematics
     from swmrctl.run.loop import run_loop

@@ -92,7 +92,7 @@ def test_measurement_noise_is_seeded():
 
 
 def test_the_true_pose_is_logged_beside_the_noisy_estimate(tmp_path):
-    from swmrctl.app import build_scenario, make_target, run_into
+    from swmrctl.scenario import build_scenario, make_target, run_into
     from swmrctl.run.folder import RunFolder
     from swmrctl.run.log_schema import TRUE_POSE_COLUMNS, read_log
 

@@ -269,7 +269,7 @@ def test_branch_correction_under_lag_stays_within_the_limits():
 def test_the_stop_lands_under_lag_latency_and_odometry_from_noisy_joints():
     """The open-loop stop alone ended this run 12.9 cm / 0.134 rad off: odometry pulled the estimate of v_1S
     towards the lagging wheels and the stop decayed at about 0.68 K. Stopping re-plans K once its rest drifts."""
-    from swmrctl.app import build_scenario, execute, make_target
+    from swmrctl.scenario import build_scenario, execute, make_target
 
     scenario = build_scenario("mpo700", "circle-tangent", "clarabel-rti")
     options = SimOptions(steer_lag=0.05, drive_lag=0.05, latency_steps=1, noise_steering=0.002, noise_drive=0.005,

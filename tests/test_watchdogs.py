@@ -22,7 +22,7 @@ from dds_bus import Bus, quarter_turn, wait_until  # noqa: E402  (sets CYCLONEDD
 
 from hw.mpo700 import Mpo700  # noqa: E402
 from hw.ros_types import Float64MultiArray, JointState, JointTrajectory, Odometry  # noqa: E402
-from swmrctl.app import build_scenario  # noqa: E402
+from swmrctl.scenario import build_scenario  # noqa: E402
 from swmrctl.config import load_robot  # noqa: E402
 from swmrctl.errors import RunFailed  # noqa: E402
 from swmrctl.run.loop import run_loop  # noqa: E402

@@ -38,7 +38,7 @@ def serve_command(opts: ServeOptions, *, sim: SimOptions, ros: RosOptions) -> No
 
     import solvers
 
-    from .. import app
+    from .. import scenario
     from ..config import ConfigError, load_robot
     from ..controller import Controller
     from ..interfaces import TargetOptionError, TargetUnavailable, install_hint
@@ -49,7 +49,7 @@ def serve_command(opts: ServeOptions, *, sim: SimOptions, ros: RosOptions) -> No
         info = targets.get(opts.target)
     except LookupError as exc:
         raise BadInput(str(exc)) from None
-    app.check_controller(opts.controller)
+    scenario.check_controller(opts.controller)
     if not all(np.isfinite(opts.start_pose)):
         raise BadInput(f"--start-pose must be three finite numbers, got {opts.start_pose}")
     # serve's --namespace and --domain-id name its own topics on every target; a ROS target's, the robot's too
@@ -99,7 +99,7 @@ def serve_command(opts: ServeOptions, *, sim: SimOptions, ros: RosOptions) -> No
     where = SimpleNamespace(robot=robot, start_pose=pose, start_beta=np.zeros(robot.n),
                             reference=SimpleNamespace(start_pose=lambda: pose))
     try:
-        target = app.make_target(opts.target, where, options)
+        target = scenario.make_target(opts.target, where, options)
     except TargetUnavailable as exc:
         raise (BadInput if exc.bad_input else RunFailed)(str(exc)) from exc
     # On a ROS target, the target's own DDS participant (one per process); on a simulator, one of its own.

@@ -4,7 +4,7 @@ One control loop, on the period grid of the robot file, for as long as the proce
 measures the robot and commands rest (the targets' watchdogs and e-stop handling run as in `track`); a path
 (hw/ros_streams.py: `swmrctl/path`) is checked (paths.py), made into a trajectory file and its samples in a
 staging folder (in a thread, while the loop holds the robot), and followed by the run loop of `track`
-(swmrctl.app.run_into) into a run folder of its own under --out. While a path is followed, an empty path stops
+(swmrctl.scenario.run_into) into a run folder of its own under --out. While a path is followed, an empty path stops
 it and a new one replaces it (`hardware.serve.new_path`): the tracker is told to stop (stops.py) and comes to
 rest by its stop planner, then the new path starts from there if it starts at the robot.
 
@@ -89,7 +89,7 @@ class Server:
         self.streams = Streams(bus, recorder, stamp)
         # What a run imports, imported now: between the robot's last step at rest and its run's first step nothing
         # may take long (a first import took 0.15 s on a loaded machine, and the loop's watchdog trips at 0.1 s).
-        from .. import app, trajectory  # noqa: F401
+        from .. import scenario, trajectory  # noqa: F401
         from ..config import samples  # noqa: F401
         from ..run import folder, loop, summary  # noqa: F401
         self.period = 1.0 / robot.control.rate_hz
@@ -312,7 +312,7 @@ class Server:
         self._follow(*made)
 
     def _follow(self, run: Run, traj, reference) -> None:
-        from ..app import Scenario, run_into
+        from ..scenario import Scenario, run_into
 
         path = run.path
         self.run_ = run
