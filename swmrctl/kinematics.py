@@ -14,6 +14,9 @@ inverse   joint_velocities / joint_speeds (fastest_ / slowest_joint_speed) / dri
           twist_from_reduced and v1s: between a twist and the reduced state (beta_1, v_1S, omega);
 ICR       lateral_matrix, icr_twist(s), icr_twist_toward, misalignment(s), has_icr, icr_on_joint, curvature,
           icr_point.
+
+The per-step twist fit (fit_wheel_twist) and the batch ICR questions of a whole log (icr_twists, misalignments)
+are functions of the wheels' positions, which the class's methods of the same names call.
 """
 
 from __future__ import annotations
@@ -69,6 +72,73 @@ def twist_between(pose: np.ndarray, target: np.ndarray) -> np.ndarray:
     return np.array([vx, vy, phi])
 
 
+def fit_wheel_twist(a: list[float], b: list[float], d: float, beta, steer_rate,
+                    drive_velocity) -> tuple[np.ndarray, float]:
+    """WheelKinematics.fit_twist of the wheels whose steering joints are at (b_i, a_i) (plain floats), caster offset
+    d: the body twist that best fits the wheels, and the slip: the largest equation residual [m/s].
+
+    Each wheel rolls with v_iW = v_iS + d (omega + omega_i) and does not slide sideways; wheel
+    states that no rigid-body motion explains leave a residual, which is slip.
+
+    The least-squares solution of `wheel_equations(beta) @ twist = (v_iW - d omega_i, 0)`, solved through its
+    normal equations, whose matrix has a fixed pattern because every wheel's two rows are orthonormal in
+    (v_x, v_y): [[n, 0, p], [0, n, q], [p, q, r]] with p = sum(d c_i - a_i), q = sum(b_i + d s_i) and
+    r = sum(a_i^2 + b_i^2 + d^2 + 2 d (b_i s_i - a_i c_i)) (c_i, s_i: cos and sin of beta_i). Its Schur
+    complement r - (p^2 + q^2) / n is n times the spread of the points (b_i - d s_i, a_i + d c_i) about
+    their mean (the wheels' contact lines, offset by d), positive for two distinct wheels.
+    """
+    n = len(a)
+    cos, sin = math.cos, math.sin
+    beta_l = beta.tolist() if isinstance(beta, np.ndarray) else [float(v) for v in beta]
+    rate_l = steer_rate.tolist() if isinstance(steer_rate, np.ndarray) else [float(v) for v in steer_rate]
+    drive_l = drive_velocity.tolist() if isinstance(drive_velocity, np.ndarray) else [float(v) for v in drive_velocity]
+    cs = [(cos(x), sin(x)) for x in beta_l]
+    u = [v - d * w for v, w in zip(drive_l, rate_l)]
+    p = q = r = r1 = r2 = r3 = 0.0
+    for (c, s), ai, bi, ui in zip(cs, a, b, u):
+        g = bi * s - ai * c + d  # the rolling row's omega coefficient
+        p += d * c - ai
+        q += bi + d * s
+        r += ai * ai + bi * bi + d * d + 2.0 * d * (bi * s - ai * c)
+        r1 += c * ui
+        r2 += s * ui
+        r3 += g * ui
+    omega = (r3 - (p * r1 + q * r2) / n) / (r - (p * p + q * q) / n)
+    vx, vy = (r1 - p * omega) / n, (r2 - q * omega) / n
+    residual = 0.0
+    for (c, s), ai, bi, ui in zip(cs, a, b, u):
+        rolling = c * vx + s * vy + (bi * s - ai * c + d) * omega - ui
+        lateral = -s * vx + c * vy + (bi * c + ai * s) * omega
+        residual = max(residual, abs(rolling), abs(lateral))
+    return np.array([vx, vy, omega]), residual
+
+
+def icr_twists(b: np.ndarray, a: np.ndarray, betas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """WheelKinematics.icr_twist, of the joints at (b_i, a_i), for each row of `betas` (k, n), in one batch: (k, 3)
+    twists and the (k, 3) singular values of each row's lateral_matrix, largest first, zeros where n < 3 (the last
+    column: icr_twist's residual)."""
+    betas = np.asarray(betas, dtype=float)
+    c, s = np.cos(betas), np.sin(betas)
+    A = np.stack([-s, c, b * c + a * s], axis=-1)  # (k, n, 3): lateral_matrix of each row
+    _, sv, vt = np.linalg.svd(A, full_matrices=True)
+    sv = np.concatenate([sv, np.zeros((len(betas), 3 - sv.shape[1]))], axis=1)
+    return vt[:, 2, :], sv
+
+
+def misalignments(b: np.ndarray, a: np.ndarray, on_joint: float, betas: np.ndarray, twists: np.ndarray) -> np.ndarray:
+    """WheelKinematics.misalignment, of the joints at (b_i, a_i), for each row of `betas` (k, n) under the matching
+    row of `twists` (k, 3), in one batch (0 where the twist moves no joint; on_joint: WheelKinematics.ON_JOINT)."""
+    betas, twists = np.asarray(betas, dtype=float), np.asarray(twists, dtype=float)
+    jx = twists[:, :1] - twists[:, 2:] * a  # (k, n): joint_velocities of each row
+    jy = twists[:, 1:2] + twists[:, 2:] * b
+    speed = np.hypot(jx, jy)
+    moving = speed > on_joint * np.maximum(speed.max(axis=1, keepdims=True), 1e-12)
+    across = np.abs(jy * np.cos(betas) - jx * np.sin(betas))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        angle = np.arcsin(np.minimum(across / speed, 1.0))
+    return np.where(moving, angle, 0.0).max(axis=1)
+
+
 class WheelKinematics:
     """Where the steering joints are (body frame, metres) and the caster offset d, with the wheels' kinematics."""
 
@@ -103,42 +173,9 @@ class WheelKinematics:
         return M
 
     def fit_twist(self, beta, steer_rate, drive_velocity) -> tuple[np.ndarray, float]:
-        """Body twist that best fits the wheels, and the slip: the largest equation residual [m/s].
-
-        Each wheel rolls with v_iW = v_iS + d (omega + omega_i) and does not slide sideways; wheel
-        states that no rigid-body motion explains leave a residual, which is slip.
-
-        The least-squares solution of `wheel_equations(beta) @ twist = (v_iW - d omega_i, 0)`, solved through its
-        normal equations, whose matrix has a fixed pattern because every wheel's two rows are orthonormal in
-        (v_x, v_y): [[n, 0, p], [0, n, q], [p, q, r]] with p = sum(d c_i - a_i), q = sum(b_i + d s_i) and
-        r = sum(a_i^2 + b_i^2 + d^2 + 2 d (b_i s_i - a_i c_i)) (c_i, s_i: cos and sin of beta_i). Its Schur
-        complement r - (p^2 + q^2) / n is n times the spread of the points (b_i - d s_i, a_i + d c_i) about
-        their mean (the wheels' contact lines, offset by d), positive for two distinct wheels.
-        """
-        d, n = self.d, self.n
-        cos, sin = math.cos, math.sin
-        beta_l = beta.tolist() if isinstance(beta, np.ndarray) else [float(v) for v in beta]
-        rate_l = steer_rate.tolist() if isinstance(steer_rate, np.ndarray) else [float(v) for v in steer_rate]
-        drive_l = drive_velocity.tolist() if isinstance(drive_velocity, np.ndarray) else [float(v) for v in drive_velocity]
-        cs = [(cos(x), sin(x)) for x in beta_l]
-        u = [v - d * w for v, w in zip(drive_l, rate_l)]
-        p = q = r = r1 = r2 = r3 = 0.0
-        for (c, s), a, b, ui in zip(cs, self._a, self._b, u):
-            g = b * s - a * c + d  # the rolling row's omega coefficient
-            p += d * c - a
-            q += b + d * s
-            r += a * a + b * b + d * d + 2.0 * d * (b * s - a * c)
-            r1 += c * ui
-            r2 += s * ui
-            r3 += g * ui
-        omega = (r3 - (p * r1 + q * r2) / n) / (r - (p * p + q * q) / n)
-        vx, vy = (r1 - p * omega) / n, (r2 - q * omega) / n
-        residual = 0.0
-        for (c, s), a, b, ui in zip(cs, self._a, self._b, u):
-            rolling = c * vx + s * vy + (b * s - a * c + d) * omega - ui
-            lateral = -s * vx + c * vy + (b * c + a * s) * omega
-            residual = max(residual, abs(rolling), abs(lateral))
-        return np.array([vx, vy, omega]), residual
+        """Body twist that best fits the wheels, and the slip: the largest equation residual [m/s] (least squares,
+        as odometry does: fit_wheel_twist)."""
+        return fit_wheel_twist(self._a, self._b, self.d, beta, steer_rate, drive_velocity)
 
     # ------------------------------------------------------------------ inverse
     def joint_velocities(self, twist: np.ndarray) -> np.ndarray:
@@ -234,27 +271,12 @@ class WheelKinematics:
         return float(self.misalignments(np.asarray(beta, dtype=float)[None], np.asarray(twist, dtype=float)[None])[0])
 
     def icr_twists(self, betas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """icr_twist of each row of `betas` (k, n), in one batch: (k, 3) twists and the (k, 3) singular values
-        of each row's lateral_matrix, largest first, zeros where n < 3 (the last column: icr_twist's residual)."""
-        betas = np.asarray(betas, dtype=float)
-        c, s = np.cos(betas), np.sin(betas)
-        A = np.stack([-s, c, self.b * c + self.a * s], axis=-1)  # (k, n, 3): lateral_matrix of each row
-        _, sv, vt = np.linalg.svd(A, full_matrices=True)
-        sv = np.concatenate([sv, np.zeros((len(betas), 3 - sv.shape[1]))], axis=1)
-        return vt[:, 2, :], sv
+        """icr_twist of each row of `betas` (k, n), in one batch (module function icr_twists)."""
+        return icr_twists(self.b, self.a, betas)
 
     def misalignments(self, betas: np.ndarray, twists: np.ndarray) -> np.ndarray:
-        """misalignment of each row of `betas` (k, n) under the matching row of `twists` (k, 3), in one batch
-        (0 where the twist moves no joint)."""
-        betas, twists = np.asarray(betas, dtype=float), np.asarray(twists, dtype=float)
-        jx = twists[:, :1] - twists[:, 2:] * self.a  # (k, n): joint_velocities of each row
-        jy = twists[:, 1:2] + twists[:, 2:] * self.b
-        speed = np.hypot(jx, jy)
-        moving = speed > self.ON_JOINT * np.maximum(speed.max(axis=1, keepdims=True), 1e-12)
-        across = np.abs(jy * np.cos(betas) - jx * np.sin(betas))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            angle = np.arcsin(np.minimum(across / speed, 1.0))
-        return np.where(moving, angle, 0.0).max(axis=1)
+        """misalignment of each row of `betas` (k, n) under the matching row of `twists` (k, 3), in one batch."""
+        return misalignments(self.b, self.a, self.ON_JOINT, betas, twists)
 
     def has_icr(self, beta: np.ndarray, tolerance: float) -> bool:
         """Whether the wheel axes meet in one point (or are parallel): every wheel within `tolerance` rad
