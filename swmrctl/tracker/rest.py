@@ -25,7 +25,9 @@ import math
 
 import numpy as np
 
-from ..interfaces import Bounds, Measurement, WheelCommand
+from ..interfaces import Bounds, Measurement, State, WheelCommand
+from ..kinematics import WheelKinematics
+from .fsm import Step, StepInfo
 
 COMMAND_FACTOR = 3.0  # a command beyond this times a wheel's limit is a fault, not clamped and sent
 ESTIMATE_FACTOR = 1.5  # an estimated twist whose wheels drive beyond this times the drive limit is a fault
@@ -119,3 +121,85 @@ class RestRamp:
         elif self.zero_steps >= 2:  # unmeasured: the zero command has held for a period
             return True
         return self.zero_steps * self.period >= REST_WAIT
+
+
+class FaultStop:
+    """A run's fault and the stop after it (Tracker.fail): why, the ramp that brings the wheels to rest, the body
+    twist it starts from, what it starts from when the fault's measurement is unusable (the last usable
+    measurement's steering, the last command's drive velocities within the limits), the events for its next step."""
+
+    def __init__(self, kinematics: WheelKinematics, bounds: Bounds, deceleration: float, period: float):
+        self.kinematics, self.bounds, self.deceleration, self.period = kinematics, bounds, deceleration, period
+        self.why: str | None = None
+        self.ramp: RestRamp | None = None
+        self.twist: np.ndarray | None = None  # the body twist the ramp starts from
+        self.last_beta: np.ndarray | None = None  # the steering of the last usable measurement
+        self.last_drive: np.ndarray | None = None  # the drive velocities last commanded, within the limits
+        self.events: list[str] = []  # for the ramp's next step
+
+    def commanded(self, meas: Measurement, cmd: WheelCommand) -> None:
+        """A step's command passed every check and is sent: what a later ramp starts from."""
+        self.last_beta = meas.beta.copy()
+        lo, hi = self.bounds.drive_velocity
+        self.last_drive = np.clip(cmd.drive_velocity, lo, hi)
+
+    def begin(self, why: str, meas: Measurement | None) -> bool:
+        """The ramp from `meas`'s measured drive velocities (the last command's where it measures none or is
+        unusable), the steering held as last measured; False (the fault recorded, the ramp kept) while ramping."""
+        if self.ramp is not None:
+            self.events.append(f"fault while stopping: {why}")
+            return False
+        n = self.kinematics.n
+        usable = meas is not None and measurement_fault(meas, n) is None
+        beta = meas.beta if usable else self.last_beta
+        if beta is None:
+            beta = np.zeros(n) if meas is None or len(meas.beta) != n else np.nan_to_num(meas.beta)
+        drive = meas.drive if usable and meas.drive is not None else self.last_drive
+        if drive is None:
+            drive = np.zeros(n)
+        lo, hi = self.bounds.drive_velocity
+        drive = np.clip(drive, lo, hi)
+        self.twist = self.kinematics.fit_twist(beta, np.zeros(n), drive)[0]
+        v1 = self.kinematics.v1s(self.twist, float(beta[0]))
+        self.ramp = RestRamp(beta, drive, self.deceleration, self.period, peak=v1 if math.isfinite(v1) else 0.0)
+        self.why = why
+        self.events.append(f"fault: {why}; the wheels are brought to rest from their measured speeds "
+                           f"within {self.ramp.duration():.2f} s")
+        return True
+
+
+def ramp_step(tr, meas: Measurement, step: Step | None = None) -> tuple[WheelCommand, StepInfo]:
+    """A step of the tracker's fault ramp (the measurement used for the pose and the rest test where usable; `step`:
+    the FSM's step whose rule began it)."""
+    faults, kin = tr.faults, tr.kinematics
+    ramp = faults.ramp
+    usable = measurement_fault(meas, tr.n) is None
+    events, rules = (step.events, step.rules) if step is not None else ([], [])
+    events.extend(faults.events)
+    faults.events = []
+    pose = meas.pose if usable else np.full(3, np.nan)
+    ref_pose = tr.ref.sample(tr.reference_time(meas.t if math.isfinite(meas.t) else 0.0))[0]
+    if ramp.over(meas.drive if usable else None, tr.ctl.stop_speed):  # at rest: Ready, as the rule at_rest
+        rules.append("at_rest")
+        events.append("at rest")
+        tr.rests.append((meas.t, np.array(pose, dtype=float)))
+        tr.final_approach = None
+        tr.finished = True
+        tr.state = State.READY
+        tr.estimate.come_to_rest()
+        chi = np.array([pose[0], pose[1], pose[2], ramp.beta[0], 0.0, 0.0])
+        info = StepInfo(State.READY, chi, np.zeros(3), np.zeros(tr.n), ref_pose, kin.curvature(ramp.beta),
+                        events=events, rules=rules)
+        return WheelCommand.rest(ramp.beta), info
+    cmd = ramp.command()
+    # the ramp's twist: its start's (FaultStop.begin), scaled (the steering held: v_1S and omega scale with the drives)
+    twist = ramp.scale(ramp.steps) * faults.twist
+    rate = (ramp.scale(ramp.steps) - ramp.scale(ramp.steps - 1)) / tr.period
+    est = tr.estimate
+    est.v, est.omega = kin.v1s(twist, float(ramp.beta[0])), float(twist[2])
+    start_v = kin.v1s(faults.twist, float(ramp.beta[0]))
+    u = np.array([rate * start_v, rate * float(faults.twist[2]), 0.0])
+    chi = np.array([pose[0], pose[1], pose[2], ramp.beta[0], est.v, est.omega])
+    speed = kin.drive_velocities(twist, ramp.beta)[1]
+    info = StepInfo(State.STOPPING, chi, u, speed, ref_pose, kin.curvature(ramp.beta), events=events, rules=rules)
+    return cmd, info

@@ -19,8 +19,6 @@ The tracker knows nothing of the target.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from ..baselines import CONTROLLERS
@@ -33,7 +31,7 @@ from ..trajectory import Reference
 from . import closed_loop, final_approach, fsm, open_loop
 from .fsm import StepInfo
 from .reduced_state import ReducedState
-from .rest import FAULT, RestRamp, command_fault, estimate_fault, measurement_fault
+from .rest import FAULT, FaultStop, RestRamp, command_fault, estimate_fault, measurement_fault, ramp_step
 from .stop_planner import CRAWLING, OVERRUN, StopDecision, StopPlanner
 
 class Tracker:
@@ -102,16 +100,21 @@ class Tracker:
         self.nmpc_failures = 0
         self.fallback_steps = 0
         # faults (rest.py): why the run stopped, the ramp that brings the wheels to rest, what it starts from
-        self.fault: str | None = None
-        self.ramp: RestRamp | None = None
-        self._last_beta: np.ndarray | None = None  # the steering of the last usable measurement
-        self._last_drive: np.ndarray | None = None  # the drive velocities last commanded, within the limits
-        self._fault_events: list[str] = []  # for the ramp's next step
-        self._ramp_twist: np.ndarray | None = None  # the body twist the ramp starts from
+        self.faults = FaultStop(self.kinematics, self.robot.bounds, self.deceleration, self.period)
         self._last_t: float | None = None  # the measurement's time at the last step
         self._pending: tuple[str, float, int] | None = None  # (stop rule, since when, steps) not yet held long enough
 
     # ------------------------------------------------------------------ queries
+    @property
+    def fault(self) -> str | None:
+        """Why the run stopped (a fault), else None."""
+        return self.faults.why
+
+    @property
+    def ramp(self) -> RestRamp | None:
+        """The fault's rest ramp, once a fault began one."""
+        return self.faults.ramp
+
     def reference_time(self, t: float) -> float:
         return 0.0 if self.t_start is None else t - self.t_start
 
@@ -257,12 +260,10 @@ class Tracker:
                 why = command_fault(cmd, info.u, info.ref_pose, self.robot.bounds)
                 if why is None:
                     if self.ramp is None:  # (a rule may have begun one: no plan left)
-                        self._last_beta = meas.beta.copy()
-                        lo, hi = self.robot.bounds.drive_velocity
-                        self._last_drive = np.clip(cmd.drive_velocity, lo, hi)
+                        self.faults.commanded(meas, cmd)
                     return cmd, info
             self.fail(why, meas)
-        return self._ramp_step(meas)
+        return ramp_step(self, meas)
 
     def _clock(self, t: float) -> None:
         """The time that really passed since the last step: the estimate catches up with a late step's input (the
@@ -279,74 +280,22 @@ class Tracker:
                                                                      self.robot.bounds.drive_velocity[1]))
 
     def fail(self, why: str, meas: Measurement | None = None) -> None:
-        """A fault: Stopping with the wheels ramped down (rest.RestRamp) from `meas`'s measured drive velocities
+        """A fault: Stopping with the wheels ramped down (rest.FaultStop) from `meas`'s measured drive velocities
         (the last command's where it measures none or is unusable), the steering held as last measured. A second
         fault while ramping is recorded, the ramp kept."""
-        if self.ramp is not None:
-            self._fault_events.append(f"fault while stopping: {why}")
+        if not self.faults.begin(why, meas):
             return
-        usable = meas is not None and measurement_fault(meas, self.n) is None
-        beta = meas.beta if usable else self._last_beta
-        if beta is None:
-            beta = np.zeros(self.n) if meas is None or len(meas.beta) != self.n else np.nan_to_num(meas.beta)
-        drive = meas.drive if usable and meas.drive is not None else self._last_drive
-        if drive is None:
-            drive = np.zeros(self.n)
-        lo, hi = self.robot.bounds.drive_velocity
-        drive = np.clip(drive, lo, hi)
-        self._ramp_twist = self.kinematics.fit_twist(beta, np.zeros(self.n), drive)[0]
-        v1 = self.kinematics.v1s(self._ramp_twist, float(beta[0]))
-        self.ramp = RestRamp(beta, drive, self.deceleration, self.period, peak=v1 if math.isfinite(v1) else 0.0)
-        self.fault = why
         if self.moving_ended_by is None:
             self.moving_ended_by = FAULT
         self.held_beta = self.ramp.beta.copy()
         self.state = State.STOPPING
         self.stopping_steps = 0
-        self._fault_events.append(f"fault: {why}; the wheels are brought to rest from their measured speeds "
-                                  f"within {self.ramp.duration():.2f} s")
-
-    def _ramp_step(self, meas: Measurement, step: fsm.Step | None = None) -> tuple[WheelCommand, StepInfo]:
-        """A step of the fault's rest ramp (the measurement used for the pose and the rest test where usable; `step`:
-        the FSM's step whose rule began it)."""
-        ramp = self.ramp
-        usable = measurement_fault(meas, self.n) is None
-        events, rules = (step.events, step.rules) if step is not None else ([], [])
-        events.extend(self._fault_events)
-        self._fault_events = []
-        pose = meas.pose if usable else np.full(3, np.nan)
-        ref_pose = self.ref.sample(self.reference_time(meas.t if math.isfinite(meas.t) else 0.0))[0]
-        if ramp.over(meas.drive if usable else None, self.ctl.stop_speed):  # at rest: Ready, as the rule at_rest
-            rules.append("at_rest")
-            events.append("at rest")
-            self.rests.append((meas.t, np.array(pose, dtype=float)))
-            self.final_approach = None
-            self.finished = True
-            self.state = State.READY
-            self.estimate.come_to_rest()
-            chi = np.array([pose[0], pose[1], pose[2], ramp.beta[0], 0.0, 0.0])
-            info = StepInfo(State.READY, chi, np.zeros(3), np.zeros(self.n), ref_pose,
-                            self.kinematics.curvature(ramp.beta), events=events, rules=rules)
-            return WheelCommand.rest(ramp.beta), info
-        cmd = ramp.command()
-        # the ramp's twist: its start's (fail), scaled (the steering held, so v_1S and omega scale with the drives)
-        twist = ramp.scale(ramp.steps) * self._ramp_twist
-        rate = (ramp.scale(ramp.steps) - ramp.scale(ramp.steps - 1)) / self.period
-        est = self.estimate
-        est.v, est.omega = self.kinematics.v1s(twist, float(ramp.beta[0])), float(twist[2])
-        start_v = self.kinematics.v1s(self._ramp_twist, float(ramp.beta[0]))
-        u = np.array([rate * start_v, rate * float(self._ramp_twist[2]), 0.0])
-        chi = np.array([pose[0], pose[1], pose[2], ramp.beta[0], est.v, est.omega])
-        speed = self.kinematics.drive_velocities(twist, ramp.beta)[1]
-        info = StepInfo(State.STOPPING, chi, u, speed, ref_pose, self.kinematics.curvature(ramp.beta),
-                        events=events, rules=rules)
-        return cmd, info
 
     def command(self, step: fsm.Step) -> tuple[WheelCommand, StepInfo]:
         """What the current state commands for this step (open_loop's or closed_loop's command; after a fault, the
         rest ramp's)."""
         if self.ramp is not None:
-            return self._ramp_step(step.meas, step)
+            return ramp_step(self, step.meas, step)
         return self._commands[self.state](self, step)
 
     def chi(self, meas: Measurement) -> np.ndarray:
