@@ -70,11 +70,12 @@ def test_crawling_fires_only_once_it_has_held_for_crawl_time(tmp_path):
     crawl = StopDecision(CRAWLING, 1.0)
     period = tr.period
     assert tr.ctl.crawl_time == 0.03 and tr.ctl.rule_hold == 2
-    assert tr._held(crawl, 1.0) is None and tr._held(None, 1.0 + period) is None  # one sample, then not
+    held = tr.hold.held
+    assert held(crawl, 1.0, tr.ctl) is None and held(None, 1.0 + period, tr.ctl) is None  # one sample, then not
     times = 2.0 + period * np.arange(20)
-    fired = [tr._held(crawl, t) is not None for t in times]
+    fired = [held(crawl, t, tr.ctl) is not None for t in times]
     assert fired.index(True) == np.ceil(0.03 / period - 1e-9)  # the first step at least crawl_time after the first
     from swmrctl.tracker.stop_planner import NEAREST_REST
 
     near = StopDecision(NEAREST_REST, 1.0)
-    assert tr._held(near, 3.0) is None and tr._held(near, 3.0 + period) is near  # two consecutive steps
+    assert held(near, 3.0, tr.ctl) is None and held(near, 3.0 + period, tr.ctl) is near  # two consecutive steps

@@ -6,7 +6,8 @@ nmpc_command       the NMPC's first input (or Algorithm 1's alone, baselines.dfl
 following_command  the kinematic baseline's twist follower (baselines.kinematic)
 
 Each is a function of the tracker, whose run state it reads and updates, and of the step (whose NMPC work,
-prepared and solved once, the tracker's stop_decision and nmpc_result share with the FSM's guards).
+prepared and solved once, stop_decision and nmpc_result share with the FSM's guards through the tracker's
+methods of the same names; a stop rule ends Moving once it has held: RuleHold).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import numpy as np
 
 from ..interfaces import State, WheelCommand
 from .fsm import Step, StepInfo
+from .stop_planner import CRAWLING, OVERRUN, StopDecision
 
 
 def nmpc_command(tr, step: Step):
@@ -56,3 +58,51 @@ def following_command(tr, step: Step):
     info = StepInfo(State.MOVING, tr.chi(meas), u, out.joint_speed, ref_pose, tr.kinematics.curvature(meas.beta),
                     events=step.events, rules=step.rules)
     return out.command, info
+
+
+def stop_decision(tr, step: Step) -> StopDecision | None:
+    """The stop planner's decision at a Moving step (the NMPC's problem is prepared first: it says
+    whether the state trajectory turns back). Asked once per step; the rest error is kept."""
+    if step.prepared is None:
+        meas = step.meas
+        step.tau = tau = tr.reference_time(meas.t)
+        step.chi = tr.chi(meas)
+        step.prepared = tr.c.nmpc.prepare_step(step.chi, *tr.ref.node_data(tau + tr.node_times))
+        twist = tr.estimate.twist(meas.beta[0])
+        step.stop, tr.rest_error = tr.planner.decide(tau, meas.pose, twist, step.prepared.turns_back, tr.rest_error)
+        step.stop = tr.hold.held(step.stop, meas.t, tr.ctl)
+    return step.stop
+
+
+def nmpc_result(tr, step: Step):
+    """The backend's solution at a Moving step (solved once per step, after the stop rules)."""
+    if step.result is None:
+        stop_decision(tr, step)
+        step.result = result = tr.law.solve(step.prepared)
+        if not result.ok:
+            tr.nmpc_failures += 1
+            step.events.append(f"solver failed ({result.status})")
+    return step.result
+
+
+class RuleHold:
+    """A stop rule's decision held before it ends Moving (Tracker.hold): the rule and since when it has said so."""
+
+    def __init__(self):
+        self.pending: tuple[str, float, int] | None = None  # (stop rule, since when, steps) not yet held long enough
+
+    def held(self, decision: StopDecision | None, t: float, ctl) -> StopDecision | None:
+        """The decision once its rule has said so at ctl.rule_hold consecutive steps (and crawling for ctl.crawl_time
+        s of measured time; ctl: the robot's control settings): no terminal decision on one sample. None meanwhile
+        (Moving goes on). The overrun, a time, fires at once."""
+        if decision is None or decision.rule == OVERRUN:
+            self.pending = None
+            return decision
+        if self.pending is None or self.pending[0] != decision.rule:
+            self.pending = (decision.rule, t, 0)
+        rule, since, steps = self.pending
+        self.pending = (rule, since, steps + 1)
+        held = steps + 1 >= ctl.rule_hold
+        if rule == CRAWLING:
+            held = held and t - since >= ctl.crawl_time - 1e-9
+        return decision if held else None

@@ -32,7 +32,7 @@ from . import closed_loop, final_approach, fsm, open_loop
 from .fsm import StepInfo
 from .reduced_state import ReducedState
 from .rest import FAULT, FaultStop, RestRamp, command_fault, estimate_fault, measurement_fault, ramp_step
-from .stop_planner import CRAWLING, OVERRUN, StopDecision, StopPlanner
+from .stop_planner import StopDecision, StopPlanner
 
 class Tracker:
     # rad: Ready starts only when every wheel is this close (mod pi) to the reference's start configuration;
@@ -65,7 +65,7 @@ class Tracker:
         self.planner = StopPlanner(self.kinematics, self.ctl, self.ref.final_pose(), self.ref.duration, min(-lo, hi),
                                    crawl_speed=crawl)
         self.estimate = ReducedState(self.kinematics, self.period)
-        self._node_times = controller.ocp.settings.dt * np.arange(controller.ocp.N + 1)
+        self.node_times = controller.ocp.settings.dt * np.arange(controller.ocp.N + 1)  # the NMPC's, from a step
         self._commands = {
             State.NOICR: open_loop.noicr_command,
             State.READY: open_loop.ready_command,
@@ -102,7 +102,7 @@ class Tracker:
         # faults (rest.py): why the run stopped, the ramp that brings the wheels to rest, what it starts from
         self.faults = FaultStop(self.kinematics, self.robot.bounds, self.deceleration, self.period)
         self._last_t: float | None = None  # the measurement's time at the last step
-        self._pending: tuple[str, float, int] | None = None  # (stop rule, since when, steps) not yet held long enough
+        self.hold = closed_loop.RuleHold()  # a stop rule's decision, held before it ends Moving
 
     # ------------------------------------------------------------------ queries
     @property
@@ -149,44 +149,12 @@ class Tracker:
         return open_loop.fixed_icr_command(self, self.held_beta)[1]
 
     def stop_decision(self, step: fsm.Step) -> StopDecision | None:
-        """The stop planner's decision at a Moving step (the NMPC's problem is prepared first: it says
-        whether the state trajectory turns back). Asked once per step; the rest error is kept."""
-        if step.prepared is None:
-            meas = step.meas
-            step.tau = tau = self.reference_time(meas.t)
-            step.chi = self.chi(meas)
-            step.prepared = self.c.nmpc.prepare_step(step.chi, *self.ref.node_data(tau + self._node_times))
-            twist = self.estimate.twist(meas.beta[0])
-            step.stop, self.rest_error = self.planner.decide(tau, meas.pose, twist, step.prepared.turns_back,
-                                                             self.rest_error)
-            step.stop = self._held(step.stop, meas.t)
-        return step.stop
-
-    def _held(self, decision: StopDecision | None, t: float) -> StopDecision | None:
-        """The decision once its rule has said so at rule_hold consecutive steps (and crawling for crawl_time s of
-        measured time): no terminal decision on one sample. None meanwhile (Moving goes on). The overrun, a time,
-        fires at once."""
-        if decision is None or decision.rule == OVERRUN:
-            self._pending = None
-            return decision
-        if self._pending is None or self._pending[0] != decision.rule:
-            self._pending = (decision.rule, t, 0)
-        rule, since, steps = self._pending
-        self._pending = (rule, since, steps + 1)
-        held = steps + 1 >= self.ctl.rule_hold
-        if rule == CRAWLING:
-            held = held and t - since >= self.ctl.crawl_time - 1e-9
-        return decision if held else None
+        """The stop planner's decision at a Moving step, held (closed_loop.stop_decision)."""
+        return closed_loop.stop_decision(self, step)
 
     def nmpc_result(self, step: fsm.Step):
-        """The backend's solution at a Moving step (solved once per step, after the stop rules)."""
-        if step.result is None:
-            self.stop_decision(step)
-            step.result = result = self.law.solve(step.prepared)
-            if not result.ok:
-                self.nmpc_failures += 1
-                step.events.append(f"solver failed ({result.status})")
-        return step.result
+        """The backend's solution at a Moving step (closed_loop.nmpc_result)."""
+        return closed_loop.nmpc_result(self, step)
 
     def follower_at_rest(self) -> bool:
         """The kinematic baseline's last commanded twist moves every joint slower than stop_speed."""
