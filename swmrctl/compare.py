@@ -68,7 +68,7 @@ def _check_installed(names: list[str]) -> None:
 
 def resolve_controllers(spec: str) -> list[str]:
     """'a,b,...' of baselines.CONTROLLERS (or 'all'); raises BadInput for an unknown one."""
-    from .app import check_controller
+    from .scenario import check_controller
     from .baselines import CONTROLLERS
 
     names = list(CONTROLLERS) if spec.strip() == "all" else [name.strip() for name in spec.split(",") if name.strip()]

@@ -29,7 +29,7 @@ from hw.targets import TARGETS
 from .baselines import CONTROLLERS
 from .errors import BadInput
 from .interfaces import install_hint
-from .log_schema import SUMMARY_FILE
+from .run.log_schema import SUMMARY_FILE
 
 TABLE2_TARGETS = ("sim", "mujoco")  # the targets Table II is measured on, those installed (module docstring)
 # The package a target needs beyond the core's, from the targets' registry.
@@ -237,7 +237,7 @@ def _number(value, pattern: str = "{:.3f}") -> str:
 
 
 def _ablation_markdown(loaded: dict, failures: dict) -> list[str]:
-    from .run_summary import never_tracked
+    from .run.summary import never_tracked
 
     lines = ["## The ablations of Sect. IV", ""]
     full, without_stopping = loaded.get(QUICK), loaded.get(WITHOUT_STOPPING)

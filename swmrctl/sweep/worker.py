@@ -1,4 +1,4 @@
-"""What a worker does with one run's specification: the code of `swmrctl track` (app.build_scenario,
+"""What a worker does with one run's specification: the code of `swmrctl track` (scenario.build_scenario,
 make_target, run_into), into a folder of its own, and one row of results.
 
 A worker process keeps the Controller it built for a robot file and solver (overrides included: they are in
@@ -120,10 +120,10 @@ def run_task(spec: RunSpec, into: Path | None = None) -> dict:
     the run folder's files to keep, or none when `into` names the folder to write it in (in this process). A run
     that raises is a row with its `error` (the traceback's last line and where); an interrupted one (Ctrl-C) raises
     Interrupted, its folder written."""
-    from ..app import build_scenario, check_controller, make_target, run_into
+    from ..scenario import build_scenario, check_controller, make_target, run_into
     from ..errors import Interrupted, RunFailed
-    from ..log_schema import LOG_FILE, SUMMARY_FILE
-    from ..run_folder import RunFolder
+    from ..run.log_schema import LOG_FILE, SUMMARY_FILE
+    from ..run.folder import RunFolder
 
     started = time.perf_counter()
     worker = f"{socket.gethostname()}:{os.getpid()}"

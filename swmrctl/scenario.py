@@ -1,4 +1,6 @@
-"""What `swmrctl track` does: load and check the inputs, build, run, write, show.
+"""A run's scenario and its execution, as every command that runs one calls them (`track`, `bench`, `compare`,
+`paper`, `serve`): check the controller, build the scenario from the robot and trajectory files, make the target,
+execute it, into a run folder or not.
 
 Bad input raises BadInput, a failed run RunFailed (swmrctl.errors); the command line maps them to its exit status.
 """
@@ -22,29 +24,10 @@ if TYPE_CHECKING:
     from .config import RobotConfig, TrajectoryConfig
     from .controller import Controller
     from .interfaces import Target
-    from .run import LogSink, RunLog
-    from .run_folder import RunFolder
+    from .run.folder import RunFolder
+    from .run.loop import LogSink, RunLog
     from .tracker import Tracker
     from .trajectory import Reference
-
-
-@dataclass(frozen=True, kw_only=True)
-class TrackOptions:
-    """The run itself: what to track with what, where to write; the target's own options are SimOptions / MujocoOptions /
-    RosOptions."""
-
-    robot: str  # robot file or shipped name
-    trajectory: str  # trajectory file or shipped name
-    solver: str  # NMPC backend, or `auto`
-    target: str  # one of hw.targets.TARGETS
-    out: Path | None = None  # run folder (None: a new folder under runs/)
-    force: bool = False  # replace `out` whole if it is an existing run folder
-    report: bool = False  # write the report into OUT/report afterwards
-    quiet: bool = False  # no progress bar, no table
-    controller: str = "nmpc"  # who is in charge in Moving: one of baselines.CONTROLLERS
-    without: tuple[str, ...] = ()  # FSM states removed (ablations): starting, stopping
-    strict: bool = False  # refuse (bad input) a reference that `swmrctl check` finds infeasible
-    record: bool = False  # write run.mcap, a rosbag2 MCAP of the run (swmrctl.bag)
 
 
 @dataclass
@@ -123,8 +106,8 @@ def execute(scenario: Scenario, target: Target, solver: str, target_name: str, p
     and the summary of the steps so far. keep_rows: keep every step's objects in log.rows. options: the
     command's options, for the summary's `provenance` (swmrctl.provenance)."""
     from .provenance import provenance
-    from .run import LoopFailed, run_loop
-    from .run_summary import summarize
+    from .run.loop import LoopFailed, run_loop
+    from .run.summary import summarize
 
     started = time.time()
 
@@ -165,8 +148,8 @@ def run_into(folder: RunFolder, scenario: Scenario, target: Target, solver: str,
     """`execute` into a checked run folder, which is written whether the run succeeds or fails: the input copies,
     log.csv as the run goes, summary.json. Raises BadInput (the folder cannot be prepared; nothing moved) or
     RunFailed (the robot brought to rest; the folder written)."""
-    from .run import LoopFailed
-    from .run_folder import ROBOT_COPY, TRAJECTORY_COPY
+    from .run.folder import ROBOT_COPY, TRAJECTORY_COPY
+    from .run.loop import LoopFailed
 
     inputs = {ROBOT_COPY: Path(scenario.robot.source), TRAJECTORY_COPY: Path(scenario.trajectory.source)}
     samples = getattr(scenario.trajectory.path, "file", None)  # held resolved: where build_reference read it
@@ -174,7 +157,7 @@ def run_into(folder: RunFolder, scenario: Scenario, target: Target, solver: str,
         inputs[Path(samples).name] = Path(samples)
     from functools import partial
 
-    from .run import icr_world
+    from .run.loop import icr_world
 
     sink = folder.start(inputs, scenario.robot.n, icr=partial(icr_world, scenario.tracker))
     try:
@@ -212,166 +195,3 @@ def controller_meta(tracker: Tracker) -> dict:
     from .tracker.fsm import differences
 
     return {"controller": tracker.moving, "without": sorted(tracker.without), "fsm_rules": differences(tracker.rules)}
-
-
-def track_command(opts: TrackOptions, target_values: dict | None = None) -> None:
-    """`swmrctl track`; `target_values`: the targets' command-line options (hw.targets.TARGET_OPTIONS, by name;
-    absent: the default). Raises BadInput or RunFailed."""
-    from hw import targets
-
-    from .config import ConfigError
-
-    import solvers
-
-    target_values = dict(target_values or {})
-    try:
-        info = targets.get(opts.target)
-        options = targets.target_options(opts.target, target_values)
-    except (LookupError, ValueError) as exc:
-        raise BadInput(str(exc)) from None
-    check_controller(opts.controller, opts.without)
-    if opts.record:
-        import importlib.util
-
-        from .interfaces import install_hint
-
-        if importlib.util.find_spec("rosbags") is None:
-            raise BadInput("--record writes a rosbag2 file with the package rosbags; install it with: "
-                           f"{install_hint('record')}")
-        if info.ros and options.dry_run:
-            raise BadInput("--record records a run; a dry run sends nothing and writes no run folder")
-    try:
-        scenario = build_scenario(opts.robot, opts.trajectory, opts.solver, controller=opts.controller,
-                                  without=opts.without)
-    except (ConfigError, solvers.BackendUnavailable) as exc:
-        raise BadInput(str(exc)) from exc
-    from .interfaces import TargetUnavailable
-
-    if info.ros and (scenario.trajectory.start_pose is not None or scenario.trajectory.start_steering is not None):
-        _warn("start_pose and start_steering of the trajectory file are ignored on a real robot: "
-              "the run starts where the robot stands, with its wheels as they are")
-    _check_reference(scenario, opts.strict)
-    dry_run = info.ros and options.dry_run  # RosOptions: a ROS target's
-    folder = None if dry_run else _run_folder(opts, scenario)  # checked before anything moves
-    try:
-        target = make_target(opts.target, scenario, options)
-    except BaseException as exc:
-        if folder is not None:
-            folder.abandon()  # nothing ran: no folder of it is left
-        if isinstance(exc, TargetUnavailable):
-            raise (BadInput if exc.bad_input else RunFailed)(str(exc)) from exc
-        raise
-    observer = None
-    if folder is not None:  # the streams on a ROS target, the bag with --record (swmrctl.serve.track)
-        from .serve.track import observe
-
-        observer, target = observe(scenario, target, opts.target, options if info.ros else None, opts.record)
-        if observer is not None:
-            folder = observer.folder(folder)
-    if folder is None:
-        try:
-            _dry_run(scenario, target)
-        except Exception as exc:  # as a run would end, but nothing was sent
-            raise RunFailed(f"{type(exc).__name__} during the dry run: {exc}; nothing was sent") from exc
-        finally:
-            target.close()
-        return
-    given = {**{key: str(value) if isinstance(value, Path) else value for key, value in vars(opts).items()},
-             **target_values}
-    try:
-        if opts.quiet:
-            _, summary = run_into(folder, scenario, target, opts.solver, opts.target, options=given)
-        else:
-            _, summary = _with_progress(folder, scenario, target, opts, given)
-    finally:
-        target.close()
-        if observer is not None:
-            observer.close()
-    out = folder.path
-    if not opts.quiet:
-        _show(summary, out)
-    if not summary["result"]["ok"]:
-        raise RunFailed(f"the run did not track the trajectory: {'; '.join(summary['result']['reasons'])}; "
-                        f"the run folder is {out}")
-    if opts.report:
-        from .report import make_report
-
-        report = make_report([out], out=out / "report", progress=not opts.quiet)
-        if not opts.quiet:
-            print(f"report written to {report}")
-
-
-def _check_reference(scenario: Scenario, strict: bool) -> None:
-    """`swmrctl check` before anything moves: a warning when the reference asks the wheels for more than their
-    limits or passes near a singularity; with `strict` an infeasible reference is bad input."""
-    from .feasibility import Feasibility
-
-    found = feasibility_of(scenario)
-    if found["feasible"] and not found["near_singular"]:
-        return
-    text = Feasibility(**{k: v for k, v in found.items() if k != "peak_fraction"},
-                       peak=found["peak_fraction"]).describe()
-    if strict and not found["feasible"]:
-        raise BadInput(f"trajectory {scenario.trajectory.source}: {text} (--strict refuses it)")
-    _warn(f"trajectory {scenario.trajectory.source}: {text}")
-
-
-def _run_folder(opts: TrackOptions, scenario: Scenario) -> RunFolder:
-    """The run's folder (`--out`, or a new one under runs/), checked: BadInput if it cannot be used."""
-    from .run_folder import RunFolder, new_run_dir
-
-    if opts.force and opts.out is None:
-        raise BadInput("--force replaces the run folder that --out names; without --out every run gets a new one")
-    if opts.out is None:
-        folder = RunFolder(new_run_dir(Path("runs"), scenario.robot.name, scenario.trajectory.name, opts.solver,
-                                       opts.target))
-    else:
-        folder = RunFolder(opts.out, replace=opts.force, what=f"--out {opts.out}")
-    folder.check()
-    return folder
-
-
-def _show(summary: dict, out: Path) -> None:
-    from .summary_table import print_summary
-
-    print_summary(summary, out)
-    if "physics" in summary:
-        ph = summary["physics"]
-        print(f"physics: {ph['speed_factor']:.0f}x real time ({ph['cpu_speed_factor']:.0f}x in processor time; "
-              f"{ph['steps_per_period']} steps per control period); the whole run with the controller: "
-              f"{ph['run_speed_factor']:.0f}x")
-
-
-def _warn(message: str) -> None:
-    from rich.console import Console
-    from rich.markup import escape
-
-    Console(stderr=True).print(f"[bold yellow]warning:[/] {escape(message)}", highlight=False, soft_wrap=True)
-
-
-def _dry_run(scenario: Scenario, target: Target) -> None:
-    """One control step on the measured robot, printed instead of sent."""
-    from .run import clamp_command
-
-    meas = target.measure()
-    raw, info = scenario.tracker.step(meas)
-    cmd, _ = clamp_command(raw, info.u, scenario.robot.bounds)
-    print(target.describe(meas, cmd, info.state.value))
-
-
-def _with_progress(folder: RunFolder, scenario: Scenario, target: Target, opts: TrackOptions,
-                   given: dict) -> tuple[RunLog, dict]:
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
-    total = scenario.reference.duration
-    with Progress(
-        TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("t_ref {task.completed:5.1f}/{task.total:.1f} s"),
-        TextColumn("{task.fields[state]}"), TimeElapsedColumn(), transient=True,
-    ) as bar:
-        task = bar.add_task(f"{scenario.robot.name} / {scenario.trajectory.name}", total=total, state="")
-        tr = scenario.tracker
-
-        def on_step(t, state):
-            bar.update(task, completed=min(total, tr.reference_time(t)), state=state.value)
-
-        return run_into(folder, scenario, target, opts.solver, opts.target, progress=on_step, options=given)
