@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING, Callable
 
+import pytest
 import yaml
 from click.testing import Result
 from typer.testing import CliRunner
@@ -101,3 +102,14 @@ def moving_problem(controller, speed: float):
     w = ocp.pack(X, U)
     w[ocp.input_index[-5:]] += 0.05
     return w, ocp.pack_parameters(chi, Y, U, signs)
+
+
+@pytest.fixture
+def sim_serve_bus(tmp_path):
+    """A DDS domain and namespace of the test's own for `swmrctl serve` on the simulator (tests/serve_bus.py)."""
+    pytest.importorskip("cyclonedds")
+    from serve_bus import bus_for
+
+    bus = bus_for(tmp_path)
+    yield bus
+    bus.close()

@@ -65,13 +65,8 @@ def test_the_file_is_whole_after_every_flush(tmp_path):
 
 
 @pytest.fixture
-def bus(tmp_path):
-    pytest.importorskip("cyclonedds")
-    from serve_bus import bus_for
-
-    b = bus_for(tmp_path)
-    yield b
-    b.close()
+def bus(sim_serve_bus):
+    return sim_serve_bus
 
 
 def test_serve_records_every_run_and_a_killed_run_still_reads(bus):

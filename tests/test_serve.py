@@ -147,13 +147,8 @@ def robot_file(tmp_path, name="mpo700", **hardware) -> str:
 
 
 @pytest.fixture
-def bus(tmp_path):
-    pytest.importorskip("cyclonedds")
-    from serve_bus import bus_for
-
-    b = bus_for(tmp_path)
-    yield b
-    b.close()
+def bus(sim_serve_bus):
+    return sim_serve_bus
 
 
 def test_serve_rejects_bad_paths_follows_good_ones_and_ends_on_sigterm(bus):

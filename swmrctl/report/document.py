@@ -134,12 +134,9 @@ _FACTS = (
 
 
 def _summary_value(summary: dict, dotted: str):
-    value = summary
-    for part in dotted.split("."):
-        if not isinstance(value, dict) or part not in value:
-            return None
-        value = value[part]
-    return value
+    from ..config.yaml_nodes import dotted_value
+
+    return dotted_value(summary, dotted)
 
 
 def _fact(summary: dict, keys, pattern: str) -> str:

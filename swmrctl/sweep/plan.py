@@ -74,12 +74,9 @@ class RunSpec:
 
 def _get_dotted(data: dict, key: str) -> Any:
     """The value at a dotted key of a robot file's data, None where it is not set."""
-    node = data
-    for part in key.split("."):
-        if not isinstance(node, dict) or part not in node:
-            return None
-        node = node[part]
-    return node
+    from ..config.yaml_nodes import dotted_value
+
+    return dotted_value(data, key)
 
 
 def _set_dotted(data: dict, key: str, value: Any) -> None:
