@@ -270,13 +270,3 @@ def resolve(ref: str | Path, package: str, kind: str) -> Path:
         raise ConfigError(ref, f"cannot be read: {err.strerror or err}", kind=kind) from None
     here = f"is a folder, not a {kind}" if folder else "no such file"
     raise ConfigError(ref, f"{here}, and none of that name is shipped ({', '.join(shipped(package))})", kind=kind)
-
-
-def dotted_value(data, key: str):
-    """The value at a dotted key (`nmpc.horizon`) of nested mappings, None where it is not set."""
-    node = data
-    for part in key.split("."):
-        if not isinstance(node, dict) or part not in node:
-            return None
-        node = node[part]
-    return node

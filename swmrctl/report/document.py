@@ -134,7 +134,7 @@ _FACTS = (
 
 
 def _summary_value(summary: dict, dotted: str):
-    from ..config.yaml_nodes import dotted_value
+    from ..run.log_schema import dotted_value
 
     return dotted_value(summary, dotted)
 

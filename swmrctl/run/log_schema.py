@@ -145,3 +145,13 @@ def deadline_misses(step_ms, period_s: float) -> int:
     `timing.deadline_misses`; the report's step-time figures draw the period)."""
     step_ms = np.asarray(step_ms, float)
     return int(np.sum(step_ms[np.isfinite(step_ms)] > 1e3 * period_s))
+
+
+def dotted_value(data, key: str):
+    """The value at a dotted key (`nmpc.horizon`) of nested mappings, None where it is not set."""
+    node = data
+    for part in key.split("."):
+        if not isinstance(node, dict) or part not in node:
+            return None
+        node = node[part]
+    return node

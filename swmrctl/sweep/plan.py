@@ -74,7 +74,7 @@ class RunSpec:
 
 def _get_dotted(data: dict, key: str) -> Any:
     """The value at a dotted key of a robot file's data, None where it is not set."""
-    from ..config.yaml_nodes import dotted_value
+    from ..run.log_schema import dotted_value
 
     return dotted_value(data, key)
 
