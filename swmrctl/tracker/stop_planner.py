@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -45,6 +46,10 @@ AT_REST_ON_GOAL = "at_rest_on_goal"
 NEAREST_REST = "nearest_rest"
 CLOSEST_AFTER_END = "closest_after_end"
 CRAWLING = "crawling"
+# CatchUp: a heading error of 1 rad weighs as this many robot sizes (the largest |S_i|), and the reference's
+# remaining stretch decelerates at this fraction of the drives' deceleration bound (docs/method.md, 3.2)
+CATCH_UP_HEADING = 3.0
+CATCH_UP_BRAKING = 0.5
 STOP_RULES = (OVERRUN, TURNS_BACK, AT_REST_ON_GOAL, NEAREST_REST, CLOSEST_AFTER_END, CRAWLING)  # in the order asked
 
 
@@ -86,17 +91,19 @@ class StopPlanner:
     crawl_speed: float = 0.0  # m/s: off the goal, Moving ends once a joint is slower than this (0: never)
 
     def decide(
-        self, tau: float, pose: np.ndarray, twist: np.ndarray, turns_back: bool, approach: Approach | None
+        self, tau: float, pose: np.ndarray, twist: np.ndarray, turns_back: bool, approach: Approach | None,
+        clock: float | None = None,
     ) -> tuple[StopDecision | None, Approach | None]:
         """(the decision, or None to stay in Moving; the approach to keep for the next step).
 
-        tau: time in the reference [s]; pose: the measured pose; twist: the body twist of the estimated
-        (beta_1, v_1S, omega); turns_back: the state trajectory reverses wheel 1 within the horizon;
-        approach: what the previous step returned (None: not yet predicted).
+        tau: time in the reference [s] (the one the NMPC follows: CatchUp's); pose: the measured pose; twist: the
+        body twist of the estimated (beta_1, v_1S, omega); turns_back: the state trajectory reverses wheel 1 within
+        the horizon; approach: what the previous step returned (None: not yet predicted); clock: the clock's
+        reference time, which the overrun counts (default tau).
         """
         ctl = self.control
         k_stop = self.bounded_k_stop(twist)
-        if tau >= self.duration + ctl.overrun:
+        if (tau if clock is None else clock) >= self.duration + ctl.overrun:
             return StopDecision(OVERRUN, k_stop), approach
         if tau < self.duration - ctl.stop_lead:
             return None, approach
@@ -223,6 +230,77 @@ class StopPlanner:
         """
         fastest = self.fastest_drive(twist)
         return min(k_cap, self.deceleration / fastest) if fastest > 0 else k_cap
+
+
+@dataclass(frozen=True)
+class CatchUp:
+    """The reference clock of a base that has fallen behind its reference near the end (docs/method.md, 3.2).
+
+    A reference faster than the wheels leaves the base behind at its end, and the reference then rests on its
+    final pose: the NMPC brakes towards it at the bound, the state trajectory's feedback (underdamped at the
+    shipped gains) overshoots in heading, and a base slowed far off the goal degenerates (the coordinating
+    functions' steering rates grow as its joints slow) until `closest_after_end` or `crawling` ends Moving 4-9 cm
+    off. So, from stop_lead before the end, once the reference pose nearest the base (in (x, y, l theta), l the
+    landing's heading weight times `heading_scale`) lies more than `behind` seconds back in the reference, the
+    NMPC follows the reference from that nearest time on instead of the clock's, never going back, and at a rate
+    of the reference's time (<= 1) at which the reference's remaining stretch decelerates to rest at no more than
+    `braking` m/s^2 in that metric: the base catches up with a reference it can follow down to the final pose, and
+    the stop rules then land it on the goal as on a feasible reference.
+    """
+
+    sample: Callable  # the reference at times: (poses, their rates, their second derivatives)
+    duration: float  # s
+    lead: float  # s: catching up is asked no earlier than this before the reference's end (stop_lead)
+    behind: float  # s: how far back the nearest reference time must lie for the catch-up to begin
+    heading_weight: float  # m/rad of the metric (x, y, l theta)
+    braking: float  # m/s^2: the reference's remaining stretch decelerates to rest at no more than this
+
+    def clock(self, tau: float, pose: np.ndarray, engaged: float | None) -> tuple[float, float, float | None]:
+        """(the reference time the NMPC follows, the rate of that time, what to keep for the next step).
+
+        tau: the clock's reference time; engaged: what the previous step kept (None: not caught up yet, the
+        clock's time at rate 1)."""
+        end = self.duration
+        if engaged is None and (tau < end - self.lead or tau <= 0.0):
+            return tau, 1.0, None
+        lo = max(0.0, tau - self.lead) if engaged is None else engaged
+        hi = max(lo, min(tau, end))
+        nearest = self._nearest(pose, lo, hi)
+        if engaged is None and tau - nearest <= self.behind:
+            return tau, 1.0, None  # following closely: the clock's time
+        if nearest >= end:
+            return end, 1.0, end
+        return nearest, self._rate(nearest), nearest
+
+    def _distances(self, poses: np.ndarray, pose: np.ndarray) -> np.ndarray:
+        turn = np.remainder(poses[:, 2] - pose[2] + math.pi, 2.0 * math.pi) - math.pi
+        return np.sqrt((poses[:, 0] - pose[0]) ** 2 + (poses[:, 1] - pose[1]) ** 2
+                       + (self.heading_weight * turn) ** 2)
+
+    def _nearest(self, pose: np.ndarray, lo: float, hi: float) -> float:
+        """The reference time in [lo, hi] whose pose is nearest `pose`: a grid of 41 points, then Brent's method
+        between the best one's neighbours."""
+        if hi <= lo:
+            return hi
+        grid = np.linspace(lo, hi, 41)
+        d = self._distances(self.sample(grid)[0], pose)
+        i = int(np.argmin(d))
+        a, b = grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]
+        x, fx = bounded_minimum(lambda t: float(self._distances(self.sample(np.array([t]))[0], pose)[0]), a, b,
+                                xatol=1e-6)
+        return float(x) if fx < d[i] else float(grid[i])
+
+    def _rate(self, t: float) -> float:
+        """The rate (<= 1) at which the reference's stretch from t to its end, of length s in the metric, ends at
+        rest at `braking` from its speed v at t: sqrt(2 braking s) / v."""
+        times = np.linspace(t, self.duration, 201)
+        poses, rates, _ = self.sample(times)
+        step = np.diff(poses, axis=0)
+        step[:, 2] *= self.heading_weight
+        length = float(np.sum(np.sqrt(np.sum(step * step, axis=1))))
+        speed = math.hypot(rates[0, 0], rates[0, 1], self.heading_weight * rates[0, 2])
+        feasible = math.sqrt(2.0 * self.braking * length)
+        return 1.0 if speed <= feasible else feasible / speed
 
 
 def landing_gain(

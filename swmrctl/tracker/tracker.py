@@ -34,7 +34,7 @@ from . import closed_loop, final_approach, fsm, open_loop
 from .fsm import StepInfo
 from .reduced_state import ReducedState
 from .rest import FAULT, RestRamp, command_fault, estimate_fault, measurement_fault
-from .stop_planner import CRAWLING, OVERRUN, StopDecision, StopPlanner
+from .stop_planner import CATCH_UP_BRAKING, CATCH_UP_HEADING, CRAWLING, OVERRUN, CatchUp, StopDecision, StopPlanner
 
 class Tracker:
     # rad: Ready starts only when every wheel is this close (mod pi) to the reference's start configuration;
@@ -66,6 +66,11 @@ class Tracker:
         crawl = 0.0 if fsm.STARTING in self.without else 0.5 * self.robot.nmpc.sign_epsilon
         self.planner = StopPlanner(self.kinematics, self.ctl, self.ref.final_pose(), self.ref.duration, min(-lo, hi),
                                    crawl_speed=crawl)
+        # the NMPC's reference clock near the end for a base that has fallen behind (not in the ablations)
+        self.catch_up = None if self.without or moving != "nmpc" else CatchUp(
+            self.ref.sample, self.ref.duration, self.ctl.stop_lead, controller.ocp.settings.dt,
+            CATCH_UP_HEADING * controller.size, CATCH_UP_BRAKING * min(-lo, hi))
+        self.caught_up: float | None = None  # CatchUp's reference time once it has begun
         self.estimate = ReducedState(self.kinematics, self.period)
         self._node_times = controller.ocp.settings.dt * np.arange(controller.ocp.N + 1)
         self._commands = {
@@ -150,12 +155,16 @@ class Tracker:
         whether the state trajectory turns back). Asked once per step; the rest error is kept."""
         if step.prepared is None:
             meas = step.meas
-            step.tau = tau = self.reference_time(meas.t)
+            step.tau = clock = self.reference_time(meas.t)
             step.chi = self.chi(meas)
-            step.prepared = self.c.nmpc.prepare_step(step.chi, *self.ref.node_data(tau + self._node_times))
+            tau, rate = clock, 1.0
+            if self.catch_up is not None:
+                tau, rate, self.caught_up = self.catch_up.clock(clock, meas.pose, self.caught_up)
+            x, coefficients, rates = self.ref.node_data(tau + rate * self._node_times)
+            step.prepared = self.c.nmpc.prepare_step(step.chi, x, coefficients, rates * rate if rate != 1.0 else rates)
             twist = self.estimate.twist(meas.beta[0])
             step.stop, self.rest_error = self.planner.decide(tau, meas.pose, twist, step.prepared.turns_back,
-                                                             self.rest_error)
+                                                             self.rest_error, clock=clock)
             step.stop = self._held(step.stop, meas.t)
         return step.stop
 
