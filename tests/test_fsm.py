@@ -12,7 +12,7 @@ from swmrctl.interfaces import Measurement, State
 from swmrctl.kinematics import integrate_pose
 from swmrctl.tracker import Tracker
 from swmrctl.tracker.fsm import RULES
-from swmrctl.tracker.stop_planner import Approach
+from swmrctl.tracker.stop_planner import CLOSEST_AFTER_END, Approach
 from swmrctl.trajectory import build_reference
 
 NO_ICR = np.array([0.3, -0.5, 1.0, 0.2])  # these wheel axes have no common point
@@ -253,15 +253,28 @@ def test_nearest_rest(tracker):
 
 
 def test_closest_after_end(tracker):
-    # rests 5 cm short of the final pose, farther than the least prediction so far, 4 cm
+    # 10 cm past the final pose and moving on (not behind the reference: no catch-up): the landing stops it as
+    # fast as the drives allow, 10.5 cm off, farther than the least prediction so far, 4 cm
+    past, twist = behind_final(tracker, -0.1), np.array([0.05, 0.0, 0.0])
+    gain, rest = tracker.planner.landing(past, twist, tracker.planner.bounded_k_stop(twist))
+    assert gain == pytest.approx(tracker.planner.safe_gain(twist, tracker.ctl.rate_hz))  # K_max
     since_end = Approach(0.04, on_goal=False, ended=True)
-    _, info = moving(tracker, tracker.ref.duration + 0.5, behind_final(tracker, 0.1), 0.05, rest_error=since_end)
-    assert_moving_ended_by(tracker, info, "closest_after_end")
-    assert info.events == ["final pose reached (closest after the reference's end)"]
+    _, info = moving(tracker, tracker.ref.duration + 0.5, past, 0.05, rest_error=since_end)
+    assert_moving_ended_by(tracker, info, "closest_after_end", gain)
+    assert info.events == ["final pose reached (closest after the reference's end)", f"stop gain K = {gain:.2f} 1/s"]
     assert tracker.rest_error == since_end  # the tracker keeps the planner's approach
+    _, info = moving(tracker, tracker.ref.duration + 0.5, past, 0.05, rest_error=Approach(0.2, on_goal=False, ended=True))
+    # (not closer than 0.2 before: the planner does not stop; the NMPC, asked to turn back, may have no plan)
+    assert CLOSEST_AFTER_END not in info.rules
+    assert tracker.rest_error.least == pytest.approx(0.1 + (0.05 - tracker.ctl.stop_speed) / gain)
+
+
+def test_a_base_behind_at_the_end_goes_on(tracker):
+    # 10 cm behind the final pose along the reference after its end: the base catches up (CatchUp), no rule fires
     _, info = moving(tracker, tracker.ref.duration + 0.5, behind_final(tracker, 0.1), 0.05,
-                     rest_error=Approach(0.06, on_goal=False, ended=True))
-    assert info.rules == [] and tracker.rest_error.least == pytest.approx(0.053, abs=1e-4)  # 5 cm and the tail
+                     rest_error=Approach(0.04, on_goal=False, ended=True))
+    assert info.rules == [] and info.state == State.MOVING
+    assert tracker.caught_up is not None and tracker.caught_up < tracker.ref.duration - 0.1
 
 
 def test_crawling(tracker, parts):

@@ -266,7 +266,7 @@ class CatchUp:
         lo = max(0.0, tau - self.lead) if engaged is None else engaged
         hi = max(lo, min(tau, end))
         nearest = self._nearest(pose, lo, hi)
-        if engaged is None and tau - nearest <= self.behind:
+        if engaged is None and hi - nearest <= self.behind:  # (past the end, the reference rests at its end)
             return tau, 1.0, None  # following closely: the clock's time
         if nearest >= end:
             return end, 1.0, end
@@ -288,7 +288,8 @@ class CatchUp:
         a, b = grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]
         x, fx = bounded_minimum(lambda t: float(self._distances(self.sample(np.array([t]))[0], pose)[0]), a, b,
                                 xatol=1e-6)
-        return float(x) if fx < d[i] else float(grid[i])
+        best, least = (float(x), fx) if fx < d[i] else (float(grid[i]), float(d[i]))
+        return hi if d[-1] <= least + 1e-9 else best  # a tie with the latest time: the latest
 
     def _rate(self, t: float) -> float:
         """The rate (<= 1) at which the reference's stretch from t to its end, of length s in the metric, ends at
