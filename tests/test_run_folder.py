@@ -73,10 +73,13 @@ def test_a_robot_that_cannot_drive_exits_1(tmp_path):
 
 
 def test_the_infeasible_circle_names_both_final_errors(tmp_path):
-    """circle-fast is faster than tri3's wheels: 8.6 cm and 0.121 rad off at the end (no flip, no clamp)."""
+    """circle-fast is faster than tri3's wheels; with an overrun of 0.3 s the base has not caught up when Moving
+    ends: 11 cm and 0.18 rad off at the end (no flip, no clamp)."""
+    robot = write_file(tmp_path, "tri3-short.yaml", edited(shipped_text("robot", "tri3"),
+                                                           ("\ncontrol:\n", "\ncontrol:\n  overrun: 0.3\n")))
     out = tmp_path / "run"
     summary = assert_failed_with_folder(
-        track("--robot", "tri3", "--trajectory", "circle-fast", "--out", str(out)), out,
+        track("--robot", str(robot), "--trajectory", "circle-fast", "--out", str(out)), out,
         "(more than control.goal_distance 0.05 m)", "(more than control.goal_angle 0.05 rad)")
     assert len(summary["result"]["reasons"]) == 2
 
