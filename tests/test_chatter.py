@@ -199,7 +199,9 @@ def test_line_from_zero_against_a_sampling_position_drive(tmp_path):
 def test_a_base_that_crawls_off_the_goal_stops_instead_of_flipping(tmp_path):
     """A six-wheeled base up to 0.45 m wide on the quick slalom (faster than its drives allow): near the end
     the base slowed to 1-2 mm/s off the goal, the NMPC's problem degenerated (slack 10.8, curvature 3 -> 20 1/m)
-    and asked for 11 steering flips and 2 clamped commands. The stop planner's `crawling` ends Moving there."""
+    and asked for 11 steering flips and 2 clamped commands. The stop planner's `crawling` then ended Moving there,
+    1.0 cm / 48 mrad off; since a base behind its reference at the end catches up (stop_planner.CatchUp) it does
+    not crawl at all (slowest joint 31 mm/s) and lands on the final pose."""
     from conftest import invoke, shipped_data, write_yaml
 
     robot = shipped_data("robot", "duo2")  # the MPO-700's limits and control, no hardware section
@@ -211,5 +213,7 @@ def test_a_base_that_crawls_off_the_goal_stops_instead_of_flipping(tmp_path):
     result = invoke("track", "-q", "--robot", str(write_yaml(tmp_path, "six.yaml", robot)),
                     "--trajectory", "quick-slalom", "--out", str(out))
     summary = yaml.safe_load((out / "summary.json").read_text())
-    assert result.exit_code == 0 and summary["moving_ended_by"] == "crawling", result.output
+    assert result.exit_code == 0 and summary["moving_ended_by"] != "crawling", result.output
+    assert summary["singularity"]["min_joint_speed"] >= summary["singularity"]["sign_epsilon"]
+    assert summary["final"]["e_p"] <= 0.01 and summary["final"]["e_theta"] <= 0.01
     assert summary["singularity"]["steering_flips"] == 0 and summary["bounds"]["violations"] == 0
