@@ -49,8 +49,8 @@ def assert_guarantees(summary):
     assert summary["result"] == {"ok": True, "reasons": [], "completed": True}
 
 
-# Every shipped trajectory on every shipped robot; circle-fast is faster than the wheels of all but the MPO-700
-# (tri3, duo2, swerve3 end 7-8 cm off: test_run_folder).
+# Every shipped trajectory on every shipped robot; circle-fast, faster than every shipped robot's wheels, ends on its
+# goal on all four since the base catches up (test_catch_up).
 SHIPPED_RUNS = [(robot, trajectory) for robot in ("mpo700", "tri3", "duo2", "swerve3")
                 for trajectory in (*PAPER, "lemniscate", "line")] + [("mpo700", "circle-fast")]
 
