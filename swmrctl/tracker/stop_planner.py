@@ -50,6 +50,7 @@ CRAWLING = "crawling"
 # remaining stretch decelerates at this fraction of the drives' deceleration bound (docs/method.md, 3.2)
 CATCH_UP_HEADING = 3.0
 CATCH_UP_BRAKING = 0.5
+TABLE_POINTS = 801  # CatchUp's table of the reference's last 2 stop_lead seconds
 STOP_RULES = (OVERRUN, TURNS_BACK, AT_REST_ON_GOAL, NEAREST_REST, CLOSEST_AFTER_END, CRAWLING)  # in the order asked
 
 
@@ -255,6 +256,18 @@ class CatchUp:
     heading_weight: float  # m/rad of the metric (x, y, l theta)
     braking: float  # m/s^2: the reference's remaining stretch decelerates to rest at no more than this
 
+    def __post_init__(self):
+        # the reference's last 2 stop_lead seconds (the only ones clock searches), tabulated once: times, poses, the
+        # length of the reference from each to its end and its speed there, in the metric (x, y, l theta)
+        times = np.linspace(max(0.0, self.duration - 2.0 * self.lead), self.duration, TABLE_POINTS)
+        poses, rates, _ = self.sample(times)
+        step = np.diff(poses, axis=0)
+        step[:, 2] *= self.heading_weight
+        pieces = np.sqrt(np.sum(step * step, axis=1))
+        remaining = np.concatenate([np.cumsum(pieces[::-1])[::-1], [0.0]])
+        speed = np.sqrt(rates[:, 0] ** 2 + rates[:, 1] ** 2 + (self.heading_weight * rates[:, 2]) ** 2)
+        object.__setattr__(self, "_table", (times, poses, remaining, speed))
+
     def clock(self, tau: float, pose: np.ndarray, engaged: float | None) -> tuple[float, float, float | None]:
         """(the reference time the NMPC follows, the rate of that time, what to keep for the next step).
 
@@ -278,31 +291,29 @@ class CatchUp:
                        + (self.heading_weight * turn) ** 2)
 
     def _nearest(self, pose: np.ndarray, lo: float, hi: float) -> float:
-        """The reference time in [lo, hi] whose pose is nearest `pose`: a grid of 41 points, then Brent's method
-        between the best one's neighbours."""
+        """The reference time in [lo, hi] whose pose is nearest `pose`: the nearest of the table's points in [lo, hi],
+        then a grid of 21 between its neighbours and hi (one call of the reference; a tie with hi taken as hi)."""
         if hi <= lo:
             return hi
-        grid = np.linspace(lo, hi, 41)
+        times, poses = self._table[0], self._table[1]
+        first, last = np.searchsorted(times, lo), np.searchsorted(times, hi, side="right")
+        if last - first >= 1:
+            i = first + int(np.argmin(self._distances(poses[first:last], pose)))
+            a, b = max(lo, times[max(i - 1, 0)]), min(hi, times[min(i + 1, times.size - 1)])
+        else:
+            a, b = lo, hi
+        grid = np.append(np.linspace(a, b, 21), hi)
         d = self._distances(self.sample(grid)[0], pose)
-        i = int(np.argmin(d))
-        a, b = grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]
-        x, fx = bounded_minimum(lambda t: float(self._distances(self.sample(np.array([t]))[0], pose)[0]), a, b,
-                                xatol=1e-6)
-        best, least = (float(x), fx) if fx < d[i] else (float(grid[i]), float(d[i]))
-        return hi if d[-1] <= least + 1e-9 else best  # a tie with the latest time: the latest
+        j = int(np.argmin(d))
+        return hi if d[-1] <= d[j] + 1e-9 else float(grid[j])
 
     def _rate(self, t: float) -> float:
         """The rate (<= 1) at which the reference's stretch from t to its end, of length s in the metric, ends at
-        rest at `braking` from its speed v at t: sqrt(2 braking s) / v."""
-        times = np.linspace(t, self.duration, 201)
-        poses, rates, _ = self.sample(times)
-        step = np.diff(poses, axis=0)
-        step[:, 2] *= self.heading_weight
-        length = float(np.sum(np.sqrt(np.sum(step * step, axis=1))))
-        speed = math.hypot(rates[0, 0], rates[0, 1], self.heading_weight * rates[0, 2])
+        rest at `braking` from its speed v at t: sqrt(2 braking s) / v (s and v interpolated in the table)."""
+        times, _, remaining, speeds = self._table
+        length, speed = float(np.interp(t, times, remaining)), float(np.interp(t, times, speeds))
         feasible = math.sqrt(2.0 * self.braking * length)
         return 1.0 if speed <= feasible else feasible / speed
-
 
 def landing_gain(
     pose: np.ndarray, twist: np.ndarray, target: np.ndarray, k_min: float, k_max: float,
