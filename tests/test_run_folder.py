@@ -403,12 +403,14 @@ def test_ctrl_c_outside_a_run_exits_130_and_leaves_no_folder(tmp_path, monkeypat
     assert not (tmp_path / "new").exists()  # the folder made for the run is gone again
 
 
-def test_a_comparison_row_says_when_its_run_did_not_track():
+def test_a_comparison_row_says_when_its_run_did_not_track(tmp_path):
     from swmrctl.compare import CONTROLLER_TABLE, _cells
 
-    _, _, summary = run_in_sim("tri3", "circle-fast")
+    robot = write_file(tmp_path, "tri3-short.yaml", edited(shipped_text("robot", "tri3"),
+                                                           ("\ncontrol:\n", "\ncontrol:\n  overrun: 0.3\n")))
+    _, _, summary = run_in_sim(str(robot), "circle-fast")  # the catch-up cut short by the overrun: 11 cm off
     markdown = _cells(CONTROLLER_TABLE, ["nmpc", "clarabel-rti"], summary, "", markdown=True)[2]
-    assert markdown.startswith("not tracked: it ended 0.08") and markdown.endswith("(and 1 more)")
+    assert markdown.startswith("not tracked: it ended 0.1") and markdown.endswith("(and 1 more)")
     csv_cell = _cells(CONTROLLER_TABLE, ["nmpc", "clarabel-rti"], summary, "", markdown=False)[2]
     assert csv_cell == "not tracked: " + "; ".join(summary["result"]["reasons"])
 
