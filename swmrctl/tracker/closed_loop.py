@@ -65,11 +65,16 @@ def stop_decision(tr, step: Step) -> StopDecision | None:
     whether the state trajectory turns back). Asked once per step; the rest error is kept."""
     if step.prepared is None:
         meas = step.meas
-        step.tau = tau = tr.reference_time(meas.t)
+        step.tau = clock = tr.reference_time(meas.t)
         step.chi = tr.chi(meas)
-        step.prepared = tr.c.nmpc.prepare_step(step.chi, *tr.ref.node_data(tau + tr.node_times))
+        tau, rate = clock, 1.0
+        if tr.catch_up is not None:  # a base behind near the end: the reference followed from where it is
+            tau, rate, tr.caught_up = tr.catch_up.clock(clock, meas.pose, tr.caught_up)
+        x, coefficients, rates = tr.ref.node_data(tau + rate * tr.node_times)
+        step.prepared = tr.c.nmpc.prepare_step(step.chi, x, coefficients, rates * rate if rate != 1.0 else rates)
         twist = tr.estimate.twist(meas.beta[0])
-        step.stop, tr.rest_error = tr.planner.decide(tau, meas.pose, twist, step.prepared.turns_back, tr.rest_error)
+        step.stop, tr.rest_error = tr.planner.decide(tau, meas.pose, twist, step.prepared.turns_back, tr.rest_error,
+                                                     clock=clock)
         step.stop = tr.hold.held(step.stop, meas.t, tr.ctl)
     return step.stop
 

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -45,6 +46,11 @@ AT_REST_ON_GOAL = "at_rest_on_goal"
 NEAREST_REST = "nearest_rest"
 CLOSEST_AFTER_END = "closest_after_end"
 CRAWLING = "crawling"
+# CatchUp: a heading error of 1 rad weighs as this many robot sizes (the largest |S_i|), and the reference's
+# remaining stretch decelerates at this fraction of the drives' deceleration bound (docs/method.md, 3.2)
+CATCH_UP_HEADING = 3.0
+CATCH_UP_BRAKING = 0.5
+TABLE_POINTS = 801  # CatchUp's table of the reference's last 2 stop_lead seconds
 STOP_RULES = (OVERRUN, TURNS_BACK, AT_REST_ON_GOAL, NEAREST_REST, CLOSEST_AFTER_END, CRAWLING)  # in the order asked
 
 
@@ -86,17 +92,19 @@ class StopPlanner:
     crawl_speed: float = 0.0  # m/s: off the goal, Moving ends once a joint is slower than this (0: never)
 
     def decide(
-        self, tau: float, pose: np.ndarray, twist: np.ndarray, turns_back: bool, approach: Approach | None
+        self, tau: float, pose: np.ndarray, twist: np.ndarray, turns_back: bool, approach: Approach | None,
+        clock: float | None = None,
     ) -> tuple[StopDecision | None, Approach | None]:
         """(the decision, or None to stay in Moving; the approach to keep for the next step).
 
-        tau: time in the reference [s]; pose: the measured pose; twist: the body twist of the estimated
-        (beta_1, v_1S, omega); turns_back: the state trajectory reverses wheel 1 within the horizon;
-        approach: what the previous step returned (None: not yet predicted).
+        tau: time in the reference [s] (the one the NMPC follows: CatchUp's); pose: the measured pose; twist: the
+        body twist of the estimated (beta_1, v_1S, omega); turns_back: the state trajectory reverses wheel 1 within
+        the horizon; approach: what the previous step returned (None: not yet predicted); clock: the clock's
+        reference time, which the overrun counts (default tau).
         """
         ctl = self.control
         k_stop = self.bounded_k_stop(twist)
-        if tau >= self.duration + ctl.overrun:
+        if (tau if clock is None else clock) >= self.duration + ctl.overrun:
             return StopDecision(OVERRUN, k_stop), approach
         if tau < self.duration - ctl.stop_lead:
             return None, approach
@@ -224,6 +232,88 @@ class StopPlanner:
         fastest = self.fastest_drive(twist)
         return min(k_cap, self.deceleration / fastest) if fastest > 0 else k_cap
 
+
+@dataclass(frozen=True)
+class CatchUp:
+    """The reference clock of a base that has fallen behind its reference near the end (docs/method.md, 3.2).
+
+    A reference faster than the wheels leaves the base behind at its end, and the reference then rests on its
+    final pose: the NMPC brakes towards it at the bound, the state trajectory's feedback (underdamped at the
+    shipped gains) overshoots in heading, and a base slowed far off the goal degenerates (the coordinating
+    functions' steering rates grow as its joints slow) until `closest_after_end` or `crawling` ends Moving 4-9 cm
+    off. So, from stop_lead before the end, once the reference pose nearest the base (in (x, y, l theta), l the
+    landing's heading weight times `heading_scale`) lies more than `behind` seconds back in the reference, the
+    NMPC follows the reference from that nearest time on instead of the clock's, never going back, and at a rate
+    of the reference's time (<= 1) at which the reference's remaining stretch decelerates to rest at no more than
+    `braking` m/s^2 in that metric: the base catches up with a reference it can follow down to the final pose, and
+    the stop rules then land it on the goal as on a feasible reference.
+    """
+
+    sample: Callable  # the reference at times: (poses, their rates, their second derivatives)
+    duration: float  # s
+    lead: float  # s: catching up is asked no earlier than this before the reference's end (stop_lead)
+    behind: float  # s: how far back the nearest reference time must lie for the catch-up to begin
+    heading_weight: float  # m/rad of the metric (x, y, l theta)
+    braking: float  # m/s^2: the reference's remaining stretch decelerates to rest at no more than this
+
+    def __post_init__(self):
+        # the reference's last 2 stop_lead seconds (the only ones clock searches), tabulated once: times, poses, the
+        # length of the reference from each to its end and its speed there, in the metric (x, y, l theta)
+        times = np.linspace(max(0.0, self.duration - 2.0 * self.lead), self.duration, TABLE_POINTS)
+        poses, rates, _ = self.sample(times)
+        step = np.diff(poses, axis=0)
+        step[:, 2] *= self.heading_weight
+        pieces = np.sqrt(np.sum(step * step, axis=1))
+        remaining = np.concatenate([np.cumsum(pieces[::-1])[::-1], [0.0]])
+        speed = np.sqrt(rates[:, 0] ** 2 + rates[:, 1] ** 2 + (self.heading_weight * rates[:, 2]) ** 2)
+        object.__setattr__(self, "_table", (times, poses, remaining, speed))
+
+    def clock(self, tau: float, pose: np.ndarray, engaged: float | None) -> tuple[float, float, float | None]:
+        """(the reference time the NMPC follows, the rate of that time, what to keep for the next step).
+
+        tau: the clock's reference time; engaged: what the previous step kept (None: not caught up yet, the
+        clock's time at rate 1)."""
+        end = self.duration
+        if engaged is None and (tau < end - self.lead or tau <= 0.0):
+            return tau, 1.0, None
+        lo = max(0.0, tau - self.lead) if engaged is None else engaged
+        hi = max(lo, min(tau, end))
+        nearest = self._nearest(pose, lo, hi)
+        if engaged is None and hi - nearest <= self.behind:  # (past the end, the reference rests at its end)
+            return tau, 1.0, None  # following closely: the clock's time
+        if nearest >= end:
+            return end, 1.0, end
+        return nearest, self._rate(nearest), nearest
+
+    def _distances(self, poses: np.ndarray, pose: np.ndarray) -> np.ndarray:
+        turn = np.remainder(poses[:, 2] - pose[2] + math.pi, 2.0 * math.pi) - math.pi
+        return np.sqrt((poses[:, 0] - pose[0]) ** 2 + (poses[:, 1] - pose[1]) ** 2
+                       + (self.heading_weight * turn) ** 2)
+
+    def _nearest(self, pose: np.ndarray, lo: float, hi: float) -> float:
+        """The reference time in [lo, hi] whose pose is nearest `pose`: the nearest of the table's points in [lo, hi],
+        then a grid of 21 between its neighbours and hi (one call of the reference; a tie with hi taken as hi)."""
+        if hi <= lo:
+            return hi
+        times, poses = self._table[0], self._table[1]
+        first, last = np.searchsorted(times, lo), np.searchsorted(times, hi, side="right")
+        if last - first >= 1:
+            i = first + int(np.argmin(self._distances(poses[first:last], pose)))
+            a, b = max(lo, times[max(i - 1, 0)]), min(hi, times[min(i + 1, times.size - 1)])
+        else:
+            a, b = lo, hi
+        grid = np.append(np.linspace(a, b, 21), hi)
+        d = self._distances(self.sample(grid)[0], pose)
+        j = int(np.argmin(d))
+        return hi if d[-1] <= d[j] + 1e-9 else float(grid[j])
+
+    def _rate(self, t: float) -> float:
+        """The rate (<= 1) at which the reference's stretch from t to its end, of length s in the metric, ends at
+        rest at `braking` from its speed v at t: sqrt(2 braking s) / v (s and v interpolated in the table)."""
+        times, _, remaining, speeds = self._table
+        length, speed = float(np.interp(t, times, remaining)), float(np.interp(t, times, speeds))
+        feasible = math.sqrt(2.0 * self.braking * length)
+        return 1.0 if speed <= feasible else feasible / speed
 
 def landing_gain(
     pose: np.ndarray, twist: np.ndarray, target: np.ndarray, k_min: float, k_max: float,

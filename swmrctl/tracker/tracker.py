@@ -32,7 +32,7 @@ from . import closed_loop, final_approach, fsm, open_loop
 from .fsm import StepInfo
 from .reduced_state import ReducedState
 from .rest import FAULT, FaultStop, RestRamp, command_fault, estimate_fault, measurement_fault, ramp_step
-from .stop_planner import StopDecision, StopPlanner
+from .stop_planner import CATCH_UP_BRAKING, CATCH_UP_HEADING, CatchUp, StopDecision, StopPlanner
 
 class Tracker:
     # rad: Ready starts only when every wheel is this close (mod pi) to the reference's start configuration;
@@ -64,6 +64,11 @@ class Tracker:
         crawl = 0.0 if fsm.STARTING in self.without else 0.5 * self.robot.nmpc.sign_epsilon
         self.planner = StopPlanner(self.kinematics, self.ctl, self.ref.final_pose(), self.ref.duration, min(-lo, hi),
                                    crawl_speed=crawl)
+        # the NMPC's reference clock near the end for a base that has fallen behind (not in the ablations)
+        self.catch_up = None if self.without or moving != "nmpc" else CatchUp(
+            self.ref.sample, self.ref.duration, self.ctl.stop_lead, controller.ocp.settings.dt,
+            CATCH_UP_HEADING * controller.size, CATCH_UP_BRAKING * min(-lo, hi))
+        self.caught_up: float | None = None  # CatchUp's reference time once it has begun
         self.estimate = ReducedState(self.kinematics, self.period)
         self.node_times = controller.ocp.settings.dt * np.arange(controller.ocp.N + 1)  # the NMPC's, from a step
         self._commands = {
