@@ -485,9 +485,9 @@ def test_serve_on_mujoco_follows_a_path_and_knows_the_truth(bus):
 # ------------------------------------------------------------------------------------------ --strict, bad input
 
 def test_strict_rejects_a_path_beyond_the_wheels_limits():
-    """A timed path twice as fast as the MPO-700's drives: beyond limits.drive_velocity; slowly: within."""
+    """A timed path twice as fast as the MPO-700's drives: beyond its drive_velocity (swmrctl check); slowly: within."""
     from swmrctl.config import load_robot, trajectory_from_dict
-    from swmrctl.serve.limits import beyond_limits
+    from swmrctl.feasibility import check
     from swmrctl.trajectory import build_reference
 
     robot = load_robot("mpo700")
@@ -496,15 +496,15 @@ def test_strict_rejects_a_path_beyond_the_wheels_limits():
         checked = check_path(path_input([[0.1 * k, 0.0, 0.0] for k in range(21)],
                                         times=np.linspace(0, duration, 21)), FRAMES, 0.3, 0.5)
         csv, data = checked.write(tmp, "p")
-        return build_reference(trajectory_from_dict(data, base_dir=tmp))
+        return build_reference(trajectory_from_dict(data, base_dir=tmp), robot)
 
     import tempfile
     from pathlib import Path
 
     with tempfile.TemporaryDirectory() as tmp:
-        fast = beyond_limits(reference(1.0, Path(tmp)), robot)  # 2 m in 1 s: 2 m/s against 0.9
-        assert fast is not None and "limits.drive_velocity 0.9 m/s" in fast
-        assert beyond_limits(reference(10.0, Path(tmp)), robot) is None
+        fast = check(robot, reference(1.0, Path(tmp)))  # 2 m in 1 s: 2 m/s against 0.9
+        assert not fast.feasible and fast.worst["quantity"] == "drive_velocity" and "beyond its limit" in fast.describe()
+        assert check(robot, reference(10.0, Path(tmp))).feasible
 
 
 @pytest.mark.parametrize("args,message", [
@@ -531,7 +531,7 @@ def test_serve_strict_rejects_a_too_fast_path_and_goes_on(bus):
 
     serve = Serve(bus, "--strict")
     status = serve.outcome(serve.send(arc_path(2.0, 0.0, duration=1.5)))
-    assert status["state"] == "rejected" and "limits.drive_velocity" in status["reason"], status
+    assert status["state"] == "rejected" and "drive_velocity" in status["reason"], status
     assert "--strict" in status["reason"] and serve.run_folders() == []
     assert serve.stop(signal.SIGTERM) == 0, bus.output("serve")
 

@@ -268,15 +268,15 @@ class Server:
             trajectory_file = staging / "trajectory.yaml"
             trajectory_file.write_text(yaml.safe_dump(data, sort_keys=False))
             traj = trajectory_from_dict(data, source=str(trajectory_file), base_dir=staging)
-            reference = build_reference(traj)
+            reference = build_reference(traj, self.robot)
             tracker = StoppableTracker(self.controller, reference, moving=self.moving)
-            if self.strict:
-                from .limits import beyond_limits
+            if self.strict:  # `swmrctl check` of the path's reference
+                from ..feasibility import check
 
-                problem = beyond_limits(reference, self.robot)
-                if problem is not None:
+                found = check(self.robot, reference)
+                if not found.feasible:
                     shutil.rmtree(staging, ignore_errors=True)
-                    return f"{problem} (--strict)"
+                    return f"{found.describe()} (--strict)"
         except ConfigError as exc:
             shutil.rmtree(staging, ignore_errors=True)
             return f"the path cannot be followed: {exc}"
