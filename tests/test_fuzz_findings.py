@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from conftest import invoke, shipped_text, write_file
+from conftest import invoke, shipped_data, shipped_text, write_file, write_yaml
 
 
 def refused(result, *needles: str) -> str:
@@ -88,3 +88,31 @@ def test_hardware_null_is_refused_as_control_null_is(tmp_path, nothing_moves):
     head, _, _ = text.partition("\nhardware:")
     robot = write_file(tmp_path, "null-hardware.yaml", head + "\nhardware: null\n")
     refused(invoke("track", "--robot", str(robot)), "key `hardware`", "must be a mapping of keys, got None")
+
+
+@pytest.mark.parametrize("key", ["orientation", "timing", "smoothing"])
+def test_a_trajectory_section_null_is_refused_as_control_null_is(tmp_path, nothing_moves, key):
+    """Was: `orientation: null` accepted as absent (the heading then tangent) while `control: null` was refused."""
+    data = shipped_data("trajectory", "line")
+    data[key] = None
+    trajectory = write_yaml(tmp_path, f"null-{key}.yaml", data)
+    refused(invoke("track", "--trajectory", str(trajectory)), f"key `{key}`", "must be a mapping of keys, got None")
+
+
+def test_a_gentle_samples_line_tracks(tmp_path):
+    """Was: 40 rows of a 2.24 m line in 10 s, at rest at both ends: the resting start's direction came from the
+    spline backwards ([-0.81, -0.59] for a path leaving along +(0.89, 0.45)), one clamped command, exit 1."""
+    import json
+    import math
+
+    rows = ["t,x,y,theta"]
+    for k in range(40):
+        t = 10.0 * k / 39
+        s = (1 - math.cos(math.pi * t / 10)) / 2
+        rows.append(f"{t:.6f},{2 * s:.6f},{s:.6f},0.0")
+    write_file(tmp_path, "line40.csv", "\n".join(rows) + "\n")
+    trajectory = write_file(tmp_path, "gentle.yaml", "name: gentle\npath: {type: samples, file: line40.csv}\n")
+    result = invoke("track", "--trajectory", str(trajectory), "-q", "--out", str(tmp_path / "run"))
+    assert result.exit_code == 0, result.output
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["bounds"]["violations"] == 0 and summary["singularity"]["steering_flips"] == 0

@@ -7,7 +7,7 @@ import math
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import BeforeValidator, Field, PrivateAttr, ValidationInfo, model_validator
+from pydantic import BeforeValidator, Field, PrivateAttr, ValidationInfo, field_validator, model_validator
 
 from .errors import TRAJECTORY_FILE, ConfigError, invalid, show
 from .values import (
@@ -221,6 +221,14 @@ class TrajectoryConfig(Section):
     ) = None
     _source: str = PrivateAttr("<dict>")
     _lines: dict[Loc, int] = PrivateAttr(default_factory=dict)
+
+    @field_validator("orientation", "timing", "smoothing", mode="before")
+    @classmethod
+    def _not_null(cls, value: Any, info: ValidationInfo) -> Any:
+        """`orientation: null` is refused as a robot file's `control: null` is (leave the key out for its default)."""
+        if value is None:
+            raise invalid(f"must be a mapping of keys, got None (leave `{info.field_name}` out for its default)")
+        return value
 
     @model_validator(mode="after")
     def _defaults_of_path(self, info: ValidationInfo) -> TrajectoryConfig:
