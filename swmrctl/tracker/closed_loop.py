@@ -24,16 +24,16 @@ def nmpc_command(tr, step: Step):
     result = tr.nmpc_result(step)
     fallback = not result.ok
     if fallback:
-        tr.fallback_steps += 1
+        tr.moving_state.fell_back()
     u, chi = result.u0, step.chi
     # The coordinated wheels are commanded from their set-points, not from their measured angles: at low
     # joint speed the coordinated angles are ill-conditioned in (v_1S, omega), and commanding them (or
     # the measured angles they moved the wheels to) closed a loop through odometry that made the
     # steering chatter. A set-point moves only by its commanded (clamped) rate, so it cannot jump.
-    tr.beta_set[0] = step.meas.beta[0]
-    beta, rates, drive, speed = tr.c.moving_commands(chi, u, tr.c.nmpc.signs, tr.beta_set)
+    setpoints = tr.moving_state.steering_set(step.meas.beta[0])
+    beta, rates, drive, speed = tr.c.moving_commands(chi, u, tr.c.nmpc.signs, setpoints)
     lo, hi = tr.robot.bounds.steer_velocity
-    tr.beta_set = beta + tr.period * np.clip(rates, lo, hi)
+    tr.moving_state.activate(beta + tr.period * np.clip(rates, lo, hi))
     cmd = WheelCommand(beta, rates, drive)
     info = StepInfo(
         State.MOVING, chi, u, speed, result.ref_pose, tr.estimate.curvature(),
@@ -67,14 +67,15 @@ def stop_decision(tr, step: Step) -> StopDecision | None:
         meas = step.meas
         step.tau = clock = tr.reference_time(meas.t)
         step.chi = tr.chi(meas)
-        tau, rate = clock, 1.0
+        tau, rate, caught_up = clock, 1.0, tr.caught_up
         if tr.catch_up is not None:  # a base behind near the end: the reference followed from where it is
-            tau, rate, tr.caught_up = tr.catch_up.clock(clock, meas.pose, tr.caught_up)
+            tau, rate, caught_up = tr.catch_up.clock(clock, meas.pose, caught_up)
         x, coefficients, rates = tr.ref.node_data(tau + rate * tr.node_times)
         step.prepared = tr.c.nmpc.prepare_step(step.chi, x, coefficients, rates * rate if rate != 1.0 else rates)
         twist = tr.estimate.twist(meas.beta[0])
-        step.stop, tr.rest_error = tr.planner.decide(tau, meas.pose, twist, step.prepared.turns_back, tr.rest_error,
-                                                     clock=clock)
+        step.stop, rest_error = tr.planner.decide(tau, meas.pose, twist, step.prepared.turns_back, tr.rest_error,
+                                                  clock=clock)
+        tr.moving_state.planned(rest_error, caught_up)
         step.stop = tr.hold.held(step.stop, meas.t, tr.ctl)
     return step.stop
 
@@ -84,8 +85,8 @@ def nmpc_result(tr, step: Step):
     if step.result is None:
         stop_decision(tr, step)
         step.result = result = tr.law.solve(step.prepared)
+        tr.moving_state.solved(result.ok)
         if not result.ok:
-            tr.nmpc_failures += 1
             step.events.append(f"solver failed ({result.status})")
     return step.result
 

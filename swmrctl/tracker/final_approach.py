@@ -83,11 +83,9 @@ def stop_gain(tr, step) -> float | None:
 
 def begin(tr, step) -> None:
     """At rest off the final pose -> NoICR: the wheels are steered to the move's ICR."""
-    tr.came_to_rest(step.meas)
-    tr.final_approach = move = wanted(tr, step)
-    tr.approaches += 1
-    tr.noicr_target, tr.landed = move.beta, False
-    tr.noicr_beta = tr.held_beta.copy()  # NoICR steers on from where Stopping held the wheels
+    move = wanted(tr, step)
+    tr.approach_begins(step.meas, move)
+    tr.noicr.aim(move.beta, tr.held_beta.copy())  # NoICR steers on from where Stopping held the wheels
     e_p, e_theta = pose_errors(step.meas.pose, tr.ref.final_pose())
     step.events.append(f"final approach {tr.approaches}: {1e3 * e_p:.1f} mm / {1e3 * e_theta:.1f} mrad off")
 
@@ -96,11 +94,8 @@ def start(tr, step) -> None:
     """Ready -> Starting along the move's ICR: the steering held at its angles, the fastest joint accelerating at
     a_init."""
     move = tr.final_approach
-    tr.held_beta = move.beta.copy()
     v1 = tr.kinematics.v1s(move.twist, move.beta[0])  # not 0: the ICR is on no steering joint
-    tr.kappa = float(move.twist[2] / v1)
-    tr.a_sign = 1.0 if v1 > 0 else -1.0
-    tr.start_accel = tr.ctl.a_init * abs(v1) / move.length
+    tr.phase.start(move.beta, float(move.twist[2] / v1), 1.0 if v1 > 0 else -1.0, tr.ctl.a_init * abs(v1) / move.length)
 
 
 def stop(tr, step) -> None:

@@ -178,7 +178,7 @@ def _approach_lands(tr, step: Step) -> bool:
 
 # ---------------------------------------------------------------------------------- actions
 def _regulate_steering(tr, step: Step) -> None:
-    tr.noicr_target, tr.noicr_beta, tr.landed = None, None, False  # both chosen at NoICR's first step
+    tr.noicr.aim()  # the target and the steering commanded from, both chosen at NoICR's first step
 
 
 def _prepare_start(tr, step: Step) -> None:
@@ -191,7 +191,7 @@ def _activate_nmpc(tr, step: Step) -> None:
     signs = np.sign(speed)
     signs[0] = np.sign(tr.estimate.v)
     tr.c.nmpc.activate(signs)
-    tr.beta_set = tr.held_beta.copy()
+    tr.moving_state.activate(tr.held_beta)
 
 
 def _activate_from_rest(tr, step: Step) -> None:
@@ -199,7 +199,7 @@ def _activate_from_rest(tr, step: Step) -> None:
     with the branch signs the base would roll with had Starting accelerated it."""
     tr.prepare_start(step.meas)
     tr.c.nmpc.activate(tr.rolling_signs_from_rest(step.meas.beta))
-    tr.beta_set = tr.held_beta.copy()
+    tr.moving_state.activate(tr.held_beta)
 
 
 def _safety_stop(rule: str) -> Action:
@@ -216,7 +216,7 @@ def _plan_lost(rule: str) -> Action:
     speeds (rest.py), not stopped along an estimate that the failed steps integrated."""
 
     def action(tr, step: Step) -> None:
-        tr.moving_ended_by = rule
+        tr.moving_state.ended_by(rule)
         tr.fail("the NMPC had no plan left", step.meas)
 
     return action

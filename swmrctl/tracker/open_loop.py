@@ -53,19 +53,15 @@ def noicr_command(tr, step: Step):
     tracks the commanded position would pull the wheels back or shake them while the drives roll by the full
     rate, and turn the base (MuJoCo, one period of latency: 47 mrad as two wheels steered 0.7 rad in place)."""
     meas = step.meas
-    if tr.noicr_target is None:
-        tr.noicr_target = tr.start_configuration(meas.pose, meas.beta)
-    beta = meas.beta if tr.noicr_beta is None else tr.noicr_beta
-    error = tr.noicr_target - meas.beta
-    if np.max(np.abs(error)) <= tr.ctl.noicr_tolerance:
-        rates = error / tr.period  # the last step lands exactly on the target configuration
-        tr.landed = True
-    else:
-        rates = tr.ctl.noicr_gain * error
+    reg = tr.noicr
+    if reg.target is None:
+        reg.chosen(tr.start_configuration(meas.pose, meas.beta))
+    beta = meas.beta if reg.beta is None else reg.beta
+    rates = reg.rates(meas.beta, tr.ctl.noicr_tolerance, tr.ctl.noicr_gain, tr.period)
     rates = np.clip(rates, tr.steer_lo, tr.steer_hi)
     # Base at rest: each wheel centre circles its joint, v_iW = d * omega_i (Sect. II-B).
     cmd = WheelCommand(beta.copy(), rates, tr.kinematics.d * rates)
-    tr.noicr_beta = beta + tr.period * rates
+    reg.commanded(beta + tr.period * rates)
     return cmd, tr.step_info(State.NOICR, step, np.zeros(3), np.zeros(tr.n), float("nan"))
 
 
@@ -87,10 +83,9 @@ def starting_command(tr, step: Step):
 def stopping_command(tr, step: Step):
     cmd, speed = fixed_icr_command(tr, tr.held_beta)
     est = tr.estimate
-    tr.stop_gain, tr.stop_rest = tr.planner.stopping_gain(step.meas.pose, est.twist(tr.held_beta[0]),
-                                                          tr.stop_gain, tr.stop_rest)
-    u = np.array([-tr.stop_gain * est.v, -tr.stop_gain * est.omega, 0.0])
+    gain, rest = tr.planner.stopping_gain(step.meas.pose, est.twist(tr.held_beta[0]), tr.stop_gain, tr.stop_rest)
+    u = np.array([-gain * est.v, -gain * est.omega, 0.0])
     info = tr.step_info(State.STOPPING, step, u, speed, tr.kappa)
     est.integrate(u)
-    tr.stopping_steps += 1
+    tr.phase.stopped(gain, rest)
     return cmd, info

@@ -182,11 +182,8 @@ def ramp_step(tr, meas: Measurement, step: Step | None = None) -> tuple[WheelCom
     if ramp.over(meas.drive if usable else None, tr.ctl.stop_speed):  # at rest: Ready, as the rule at_rest
         rules.append("at_rest")
         events.append("at rest")
-        tr.rests.append((meas.t, np.array(pose, dtype=float)))
-        tr.final_approach = None
-        tr.finished = True
+        tr.finish(meas, pose)  # as the rule at_rest's action, with the pose usable or nan
         tr.state = State.READY
-        tr.estimate.come_to_rest()
         chi = np.array([pose[0], pose[1], pose[2], ramp.beta[0], 0.0, 0.0])
         info = StepInfo(State.READY, chi, np.zeros(3), np.zeros(tr.n), ref_pose, kin.curvature(ramp.beta),
                         events=events, rules=rules)

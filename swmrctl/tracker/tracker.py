@@ -30,11 +30,25 @@ from ..reference_table import TabulatedReference
 from ..trajectory import Reference
 from . import closed_loop, final_approach, fsm, open_loop
 from .fsm import StepInfo
+from .phases import Alias, MovingState, NoIcrRegulation, OpenLoopPhase
 from .reduced_state import ReducedState
 from .rest import FAULT, FaultStop, RestRamp, command_fault, estimate_fault, measurement_fault, ramp_step
 from .stop_planner import CATCH_UP_BRAKING, CATCH_UP_HEADING, CatchUp, StopDecision, StopPlanner
 
+# what every state but Moving commands (open_loop's), and Moving's, by who is in charge in it
+_OPEN_LOOP_COMMANDS = {State.NOICR: open_loop.noicr_command, State.READY: open_loop.ready_command,
+                       State.STARTING: open_loop.starting_command, State.STOPPING: open_loop.stopping_command}
+_MOVING_COMMANDS = {"kinematic": closed_loop.following_command, "dfl": closed_loop.nmpc_command,
+                    "nmpc": closed_loop.nmpc_command}
+
+
 class Tracker:
+    # the run's state in parts (phases.py), their fields under the tracker's names
+    t_start, held_beta, kappa, a_sign, start_accel = (Alias("phase") for _ in range(5))
+    stop_gain, stop_rest, stopping_steps = (Alias("phase") for _ in range(3))
+    noicr_target, noicr_beta, landed = Alias("noicr", "target"), Alias("noicr", "beta"), Alias("noicr", "landed")
+    beta_set, caught_up, rest_error, hold = (Alias("moving_state") for _ in range(4))
+    moving_ended_by, nmpc_failures, fallback_steps = (Alias("moving_state") for _ in range(3))
     # rad: Ready starts only when every wheel is this close (mod pi) to the reference's start configuration;
     # otherwise the wheels are steered into it first (NoICR). Well above the joint encoders' noise.
     start_tolerance = 0.05
@@ -68,46 +82,24 @@ class Tracker:
         self.catch_up = None if self.without or moving != "nmpc" else CatchUp(
             self.ref.sample, self.ref.duration, self.ctl.stop_lead, controller.ocp.settings.dt,
             CATCH_UP_HEADING * controller.size, CATCH_UP_BRAKING * min(-lo, hi))
-        self.caught_up: float | None = None  # CatchUp's reference time once it has begun
         self.estimate = ReducedState(self.kinematics, self.period)
         self.node_times = controller.ocp.settings.dt * np.arange(controller.ocp.N + 1)  # the NMPC's, from a step
-        self._commands = {
-            State.NOICR: open_loop.noicr_command,
-            State.READY: open_loop.ready_command,
-            State.STARTING: open_loop.starting_command,
-            State.MOVING: closed_loop.following_command if moving == "kinematic" else closed_loop.nmpc_command,
-            State.STOPPING: open_loop.stopping_command,
-        }
+        self._commands = {**_OPEN_LOOP_COMMANDS, State.MOVING: _MOVING_COMMANDS[moving]}
         # what solves a prepared Moving step: the NMPC, or Algorithm 1's first input alone
         self.law = StateTrajectoryLaw(controller.ocp) if moving == "dfl" else controller.nmpc
         self.follower = TwistFollower(self.kinematics, self.robot.bounds, self.ctl.kp, self.period)
         # the run's state
         self.state: State | None = None
         self.finished = False  # Stopping has ended: Ready for good
-        self.noicr_target: np.ndarray | None = None  # the steering NoICR regulates to
-        self.noicr_beta: np.ndarray | None = None  # the steering NoICR has commanded (None: from the measured)
-        self.landed = False  # NoICR has commanded its final step onto the target
-        self.t_start: float | None = None  # when the reference starts
-        self.held_beta: np.ndarray | None = None  # the steering held through Starting or Stopping
-        # Moving: where every wheel is commanded to be; the coordinated wheels' move only by their commanded rates
-        self.beta_set: np.ndarray | None = None
-        self.kappa = 0.0  # the open-loop phase's curvature
-        self.a_sign = 1.0  # Starting accelerates v_1S by a_sign * start_accel
-        self.start_accel = self.ctl.a_init  # (a final approach's: the fastest joint's acceleration is a_init)
-        self.rest_error = None  # the stop planner's Approach at the last step: how its predicted landing has gone
-        self.stop_gain = self.ctl.k_stop  # K of the current (or last) Stopping phase
-        self.stop_rest: np.ndarray | None = None  # the rest pose Stopping plans to come to
-        self.stopping_steps = 0  # Stopping steps taken in the current Stopping phase
-        self.moving_ended_by: str | None = None  # the rule that ended Moving
+        self.phase = OpenLoopPhase(self.ctl.a_init, self.ctl.k_stop)
+        self.noicr = NoIcrRegulation()
+        self.moving_state = MovingState()
         self.final_approach: final_approach.FinalApproach | None = None  # the move under way
         self.approaches = 0  # final approaches begun
         self.rests: list[tuple[float, np.ndarray]] = []  # (time, pose) at the end of every Stopping phase
-        self.nmpc_failures = 0
-        self.fallback_steps = 0
         # faults (rest.py): why the run stopped, the ramp that brings the wheels to rest, what it starts from
         self.faults = FaultStop(self.kinematics, self.robot.bounds, self.deceleration, self.period)
         self._last_t: float | None = None  # the measurement's time at the last step
-        self.hold = closed_loop.RuleHold()  # a stop rule's decision, held before it ends Moving
 
     # ------------------------------------------------------------------ queries
     @property
@@ -185,39 +177,40 @@ class Tracker:
         twist = self.icr_twist(meas.beta, meas.pose)
         ref = open_loop.reference_twist_body(self.ref, meas.pose)
         weights = np.array([1.0, 1.0, self.c.size**2])
-        self.a_sign = 1.0 if float(np.sum(weights * twist * ref)) >= 0 else -1.0
+        a_sign = 1.0 if float(np.sum(weights * twist * ref)) >= 0 else -1.0
         v1 = self.kinematics.v1s(twist, meas.beta[0])
-        self.kappa = float(twist[2] / v1)
-        self.a_sign *= np.sign(v1)  # a_init accelerates v_1S, whose sign is wheel 1's rolling sense
-        self.start_accel = self.ctl.a_init
-        self.held_beta = meas.beta.copy()
-        self.t_start = meas.t + self.period  # the reference starts with the first Starting step
+        # a_init accelerates v_1S, whose sign is wheel 1's rolling sense; the reference starts with Starting's first step
+        self.phase.start(meas.beta, float(twist[2] / v1), a_sign * np.sign(v1), self.ctl.a_init, meas.t + self.period)
 
     def begin_stopping(self, step: fsm.Step, rule: str, gain: float) -> None:
         """Moving -> Stopping by `rule`, with the steering held where it is and gain K = `gain`."""
-        self.moving_ended_by = rule
-        self.held_beta = step.meas.beta.copy()
+        self.moving_state.ended_by(rule)
+        self.phase.hold(step.meas.beta)
         self.stop_here(step, gain)
 
     def stop_here(self, step: fsm.Step, gain: float) -> None:
         """Stopping begins at this step with gain K = `gain`, the steering held at held_beta."""
-        self.stop_gain = gain
         if gain != self.ctl.k_stop:
             step.events.append(f"stop gain K = {gain:.2f} 1/s")
-        self.kappa = self.estimate.curvature()
-        self.stop_rest = self.planner.rest_pose(step.meas.pose, self.estimate.twist(self.held_beta[0]), gain)
-        self.stopping_steps = 0  # the exit rule is asked from the next step on
+        rest = self.planner.rest_pose(step.meas.pose, self.estimate.twist(self.held_beta[0]), gain)
+        self.phase.stop(gain, self.estimate.curvature(), rest)
 
-    def came_to_rest(self, meas: Measurement) -> None:
-        """Stopping has ended at this step: the estimate at rest, the rest pose kept (rests)."""
+    def came_to_rest(self, meas: Measurement, pose: np.ndarray | None = None) -> None:
+        """Stopping has ended at this step: the estimate at rest, the rest pose (default: the measured) kept (rests)."""
         self.estimate.come_to_rest()
-        self.rests.append((meas.t, meas.pose.copy()))
+        self.rests.append((meas.t, meas.pose.copy() if pose is None else np.array(pose, dtype=float)))
 
-    def finish(self, meas: Measurement) -> None:
-        """Stopping has ended and no final approach follows: the run is over."""
-        self.came_to_rest(meas)
+    def finish(self, meas: Measurement, pose: np.ndarray | None = None) -> None:
+        """Stopping has ended and no final approach follows: the run is over (pose: came_to_rest's)."""
+        self.came_to_rest(meas, pose)
         self.final_approach = None
         self.finished = True
+
+    def approach_begins(self, meas: Measurement, move: final_approach.FinalApproach) -> None:
+        """At rest off the final pose (came_to_rest), the final approach `move` begins."""
+        self.came_to_rest(meas)
+        self.final_approach = move
+        self.approaches += 1
 
     # ------------------------------------------------------------------ the step
     def step(self, meas: Measurement) -> tuple[WheelCommand, StepInfo]:
@@ -258,11 +251,9 @@ class Tracker:
         fault while ramping is recorded, the ramp kept."""
         if not self.faults.begin(why, meas):
             return
-        if self.moving_ended_by is None:
-            self.moving_ended_by = FAULT
-        self.held_beta = self.ramp.beta.copy()
+        self.moving_state.ended_by(FAULT, unless_ended=True)
+        self.phase.fault(self.ramp.beta)
         self.state = State.STOPPING
-        self.stopping_steps = 0
 
     def command(self, step: fsm.Step) -> tuple[WheelCommand, StepInfo]:
         """What the current state commands for this step (open_loop's or closed_loop's command; after a fault, the
