@@ -52,7 +52,7 @@ def following_command(tr, step: Step):
     out = tr.follower.step(meas.pose, meas.beta, ref_pose, ref_velocity)
     est = tr.estimate
     omega_before = est.omega
-    est.v, est.omega = tr.kinematics.v1s(out.twist, float(meas.beta[0])), float(out.twist[2])
+    est.take(tr.kinematics.v1s(out.twist, float(meas.beta[0])), float(out.twist[2]))
     # u as the paper's (a, a_omega, omega_1): the largest drive acceleration, omega's rate, wheel 1's rate
     u = np.array([out.drive_acceleration, (est.omega - omega_before) / tr.period, out.command.steer_rate[0]])
     info = StepInfo(State.MOVING, tr.chi(meas), u, out.joint_speed, ref_pose, tr.kinematics.curvature(meas.beta),

@@ -194,19 +194,31 @@ def _activate_nmpc(tr, step: Step) -> None:
     tr.moving_state.activate(tr.held_beta)
 
 
+def _rolling_signs_from_rest(tr, beta: np.ndarray) -> np.ndarray:
+    """The branch signs s_i with which the wheels would roll had Starting accelerated the base (after
+    Tracker.prepare_start): along the wheels' ICR twist, oriented so that v_1S has the sign a_sign."""
+    twist = tr.icr_twist(beta)
+    twist = twist * tr.a_sign * np.sign(tr.kinematics.v1s(twist, beta[0]))
+    signs = np.sign(tr.kinematics.drive_velocities(twist, beta)[1])
+    signs[0] = tr.a_sign
+    return signs
+
+
 def _activate_from_rest(tr, step: Step) -> None:
     """Ready -> Moving without Starting: the reference clock starts and the NMPC takes over at v_1S = 0,
     with the branch signs the base would roll with had Starting accelerated it."""
     tr.prepare_start(step.meas)
-    tr.c.nmpc.activate(tr.rolling_signs_from_rest(step.meas.beta))
+    tr.c.nmpc.activate(_rolling_signs_from_rest(tr, step.meas.beta))
     tr.moving_state.activate(tr.held_beta)
 
 
 def _safety_stop(rule: str) -> Action:
-    """Begin Stopping by `rule` with the largest K the drives' acceleration bound allows (at most 1/T)."""
+    """Begin Stopping by `rule` with the largest K the drives' acceleration bound allows (at most 1/T: in no less
+    than one control period), from the measured steering."""
 
     def action(tr, step: Step) -> None:
-        tr.begin_stopping(step, rule, tr.safety_stop_gain(step.meas.beta))
+        gain = tr.planner.safe_gain(tr.estimate.twist(step.meas.beta[0]), 1.0 / tr.period)
+        tr.begin_stopping(step, rule, gain)
 
     return action
 

@@ -22,6 +22,7 @@ class ReducedState:
         self.v = 0.0
         self.omega = 0.0
         self._last_u: tuple[float, float] | None = None  # (a, a_omega) the last integration applied
+        self._last_t: float | None = None  # the measurement's time at the last step (clock)
 
     def twist(self, beta_1: float) -> np.ndarray:
         """The body twist (v_x, v_y, omega) of the estimate, with wheel 1 steered at beta_1."""
@@ -32,6 +33,13 @@ class ReducedState:
         self.v += self.period * u[0]
         self.omega += self.period * u[1]
         self._last_u = (float(u[0]), float(u[1]))
+
+    def clock(self, t: float) -> None:
+        """A step at measured time t: the time that really passed since the last step's is caught up with
+        (catch_up; the summary counts the late steps: run_summary.LATE_FACTOR)."""
+        if self._last_t is not None:
+            self.catch_up(t - self._last_t)
+        self._last_t = t
 
     def catch_up(self, elapsed: float) -> None:
         """The step after the last integration came `elapsed` s after it, not one period: the input was applied
@@ -46,6 +54,10 @@ class ReducedState:
             self.v += extra * a
             self.omega += extra * a_omega
         self._last_u = None
+
+    def take(self, v: float, omega: float) -> None:
+        """v_1S and omega given, not integrated (a twist follower's command, a fault ramp's)."""
+        self.v, self.omega = v, omega
 
     def come_to_rest(self) -> None:
         """The base is at rest (the end of Stopping)."""

@@ -143,6 +143,12 @@ class FaultStop:
         lo, hi = self.bounds.drive_velocity
         self.last_drive = np.clip(cmd.drive_velocity, lo, hi)
 
+    def estimated(self, fastest_drive: float) -> str | None:
+        """Why the estimated twist, whose fastest wheel drives at `fastest_drive`, cannot be the base's (estimate_fault
+        against the drive-velocity bound)."""
+        lo, hi = self.bounds.drive_velocity
+        return estimate_fault(fastest_drive, max(-lo, hi))
+
     def begin(self, why: str, meas: Measurement | None) -> bool:
         """The ramp from `meas`'s measured drive velocities (the last command's where it measures none or is
         unusable), the steering held as last measured; False (the fault recorded, the ramp kept) while ramping."""
@@ -193,7 +199,7 @@ def ramp_step(tr, meas: Measurement, step: Step | None = None) -> tuple[WheelCom
     twist = ramp.scale(ramp.steps) * faults.twist
     rate = (ramp.scale(ramp.steps) - ramp.scale(ramp.steps - 1)) / tr.period
     est = tr.estimate
-    est.v, est.omega = kin.v1s(twist, float(ramp.beta[0])), float(twist[2])
+    est.take(kin.v1s(twist, float(ramp.beta[0])), float(twist[2]))
     start_v = kin.v1s(faults.twist, float(ramp.beta[0]))
     u = np.array([rate * start_v, rate * float(faults.twist[2]), 0.0])
     chi = np.array([pose[0], pose[1], pose[2], ramp.beta[0], est.v, est.omega])

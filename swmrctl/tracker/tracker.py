@@ -11,8 +11,8 @@ Stopping  decelerate open loop along the fixed ICR, u = (-K v_1S, -K omega, 0), 
 
 When the state changes is the FSM's (its rule table, fsm.rule_table), when Moving ends the stop planner's,
 v_1S and omega the estimator's (ReducedState); what the open-loop states command is open_loop's, what Moving
-commands closed_loop's. This class holds the run's state, answers the FSM's guards, runs its actions and
-steps it. Who is in charge in Moving is chosen once, when the tracker is made (`moving`): the NMPC, the
+commands closed_loop's. This class holds the run's state (in parts, phases.py, each changed through its
+methods; their fields keep the tracker's names), answers the FSM's guards, runs its actions and steps it. Who is in charge in Moving is chosen once, when the tracker is made (`moving`): the NMPC, the
 state trajectory alone (baselines.dfl) or a twist follower (baselines.kinematic), each with its rule table.
 The tracker knows nothing of the target.
 """
@@ -32,7 +32,7 @@ from . import closed_loop, final_approach, fsm, open_loop
 from .fsm import StepInfo
 from .phases import Alias, MovingState, NoIcrRegulation, OpenLoopPhase
 from .reduced_state import ReducedState
-from .rest import FAULT, FaultStop, RestRamp, command_fault, estimate_fault, measurement_fault, ramp_step
+from .rest import FAULT, FaultStop, command_fault, measurement_fault, ramp_step
 from .stop_planner import CATCH_UP_BRAKING, CATCH_UP_HEADING, CatchUp, StopDecision, StopPlanner
 
 # what every state but Moving commands (open_loop's), and Moving's, by who is in charge in it
@@ -99,18 +99,10 @@ class Tracker:
         self.rests: list[tuple[float, np.ndarray]] = []  # (time, pose) at the end of every Stopping phase
         # faults (rest.py): why the run stopped, the ramp that brings the wheels to rest, what it starts from
         self.faults = FaultStop(self.kinematics, self.robot.bounds, self.deceleration, self.period)
-        self._last_t: float | None = None  # the measurement's time at the last step
 
     # ------------------------------------------------------------------ queries
-    @property
-    def fault(self) -> str | None:
-        """Why the run stopped (a fault), else None."""
-        return self.faults.why
-
-    @property
-    def ramp(self) -> RestRamp | None:
-        """The fault's rest ramp, once a fault began one."""
-        return self.faults.ramp
+    fault = Alias("faults", "why")  # why the run stopped (a fault), else None
+    ramp = Alias("faults", "ramp")  # the fault's rest ramp (rest.RestRamp), once a fault began one
 
     def reference_time(self, t: float) -> float:
         return 0.0 if self.t_start is None else t - self.t_start
@@ -157,20 +149,6 @@ class Tracker:
         """The kinematic baseline's last commanded twist moves every joint slower than stop_speed."""
         return self.follower.at_rest(self.ctl.stop_speed)
 
-    def rolling_signs_from_rest(self, beta: np.ndarray) -> np.ndarray:
-        """The branch signs s_i with which the wheels would roll had Starting accelerated the base (after
-        prepare_start): along the wheels' ICR twist, oriented so that v_1S has the sign a_sign."""
-        twist = self.icr_twist(beta)
-        twist = twist * self.a_sign * np.sign(self.kinematics.v1s(twist, beta[0]))
-        signs = np.sign(self.kinematics.drive_velocities(twist, beta)[1])
-        signs[0] = self.a_sign
-        return signs
-
-    def safety_stop_gain(self, beta: np.ndarray) -> float:
-        """K of the safety stop from the measured steering beta: as fast as the drives' acceleration bound
-        allows, in no less than one control period."""
-        return self.planner.safe_gain(self.estimate.twist(beta[0]), 1.0 / self.period)
-
     # ------------------------------------------------------------------ actions (the FSM's rules call them)
     def prepare_start(self, meas: Measurement) -> None:
         """Ready -> Starting: accelerate the way the reference moves (rotation weighed by the robot's size)."""
@@ -179,7 +157,7 @@ class Tracker:
         weights = np.array([1.0, 1.0, self.c.size**2])
         a_sign = 1.0 if float(np.sum(weights * twist * ref)) >= 0 else -1.0
         v1 = self.kinematics.v1s(twist, meas.beta[0])
-        # a_init accelerates v_1S, whose sign is wheel 1's rolling sense; the reference starts with Starting's first step
+        # a_init accelerates v_1S, whose sign is wheel 1's rolling sense; the reference starts with Starting
         self.phase.start(meas.beta, float(twist[2] / v1), a_sign * np.sign(v1), self.ctl.a_init, meas.t + self.period)
 
     def begin_stopping(self, step: fsm.Step, rule: str, gain: float) -> None:
@@ -219,8 +197,9 @@ class Tracker:
         if self.ramp is None:
             why = measurement_fault(meas, self.n)
             if why is None:
-                self._clock(meas.t)
-                why = self._estimate_fault(meas.beta)
+                self.estimate.clock(meas.t)  # the estimate catches up with a late step's input
+                if self.state is not None:  # (no estimate before the first step)
+                    why = self.faults.estimated(self.planner.fastest_drive(self.estimate.twist(float(meas.beta[0]))))
             if why is None:
                 cmd, info = fsm.run_step(self, fsm.Step(meas))
                 why = command_fault(cmd, info.u, info.ref_pose, self.robot.bounds)
@@ -230,20 +209,6 @@ class Tracker:
                     return cmd, info
             self.fail(why, meas)
         return ramp_step(self, meas)
-
-    def _clock(self, t: float) -> None:
-        """The time that really passed since the last step: the estimate catches up with a late step's input (the
-        summary counts the late steps: run_summary.LATE_FACTOR)."""
-        if self._last_t is not None:
-            self.estimate.catch_up(t - self._last_t)
-        self._last_t = t
-
-    def _estimate_fault(self, beta: np.ndarray) -> str | None:
-        if self.state is None:
-            return None
-        twist = self.estimate.twist(float(beta[0]))
-        return estimate_fault(self.planner.fastest_drive(twist), max(-self.robot.bounds.drive_velocity[0],
-                                                                     self.robot.bounds.drive_velocity[1]))
 
     def fail(self, why: str, meas: Measurement | None = None) -> None:
         """A fault: Stopping with the wheels ramped down (rest.FaultStop) from `meas`'s measured drive velocities
