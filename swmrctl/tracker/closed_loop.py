@@ -33,7 +33,7 @@ def nmpc_command(tr, step: Step):
     setpoints = tr.moving_state.steering_set(step.meas.beta[0])
     beta, rates, drive, speed = tr.c.moving_commands(chi, u, tr.c.nmpc.signs, setpoints)
     lo, hi = tr.robot.bounds.steer_velocity
-    tr.moving_state.activate(beta + tr.period * np.clip(rates, lo, hi))
+    tr.moving_state.steered(beta + tr.period * np.clip(rates, lo, hi))
     cmd = WheelCommand(beta, rates, drive)
     info = StepInfo(
         State.MOVING, chi, u, speed, result.ref_pose, tr.estimate.curvature(),

@@ -127,6 +127,10 @@ class MovingState:
         self.beta_set[0] = beta1
         return self.beta_set
 
+    def steered(self, beta: np.ndarray) -> None:
+        """Where this step's command tells every wheel to be at the next (the set-points' move by their rates)."""
+        self.beta_set = beta
+
     def planned(self, rest_error, caught_up: float | None) -> None:
         """The stop planner's Approach and CatchUp's reference time at this step, for the next."""
         self.rest_error, self.caught_up = rest_error, caught_up
