@@ -178,7 +178,7 @@ def _approach_lands(tr, step: Step) -> bool:
 
 # ---------------------------------------------------------------------------------- actions
 def _regulate_steering(tr, step: Step) -> None:
-    tr.noicr_target, tr.noicr_beta, tr.landed = None, None, False  # both chosen at NoICR's first step
+    tr.noicr.aim()  # the target and the steering commanded from, both chosen at NoICR's first step
 
 
 def _prepare_start(tr, step: Step) -> None:
@@ -191,22 +191,34 @@ def _activate_nmpc(tr, step: Step) -> None:
     signs = np.sign(speed)
     signs[0] = np.sign(tr.estimate.v)
     tr.c.nmpc.activate(signs)
-    tr.beta_set = tr.held_beta.copy()
+    tr.moving_state.activate(tr.held_beta)
+
+
+def _rolling_signs_from_rest(tr, beta: np.ndarray) -> np.ndarray:
+    """The branch signs s_i with which the wheels would roll had Starting accelerated the base (after
+    Tracker.prepare_start): along the wheels' ICR twist, oriented so that v_1S has the sign a_sign."""
+    twist = tr.icr_twist(beta)
+    twist = twist * tr.a_sign * np.sign(tr.kinematics.v1s(twist, beta[0]))
+    signs = np.sign(tr.kinematics.drive_velocities(twist, beta)[1])
+    signs[0] = tr.a_sign
+    return signs
 
 
 def _activate_from_rest(tr, step: Step) -> None:
     """Ready -> Moving without Starting: the reference clock starts and the NMPC takes over at v_1S = 0,
     with the branch signs the base would roll with had Starting accelerated it."""
     tr.prepare_start(step.meas)
-    tr.c.nmpc.activate(tr.rolling_signs_from_rest(step.meas.beta))
-    tr.beta_set = tr.held_beta.copy()
+    tr.c.nmpc.activate(_rolling_signs_from_rest(tr, step.meas.beta))
+    tr.moving_state.activate(tr.held_beta)
 
 
 def _safety_stop(rule: str) -> Action:
-    """Begin Stopping by `rule` with the largest K the drives' acceleration bound allows (at most 1/T)."""
+    """Begin Stopping by `rule` with the largest K the drives' acceleration bound allows (at most 1/T: in no less
+    than one control period), from the measured steering."""
 
     def action(tr, step: Step) -> None:
-        tr.begin_stopping(step, rule, tr.safety_stop_gain(step.meas.beta))
+        gain = tr.planner.safe_gain(tr.estimate.twist(step.meas.beta[0]), 1.0 / tr.period)
+        tr.begin_stopping(step, rule, gain)
 
     return action
 
@@ -216,7 +228,7 @@ def _plan_lost(rule: str) -> Action:
     speeds (rest.py), not stopped along an estimate that the failed steps integrated."""
 
     def action(tr, step: Step) -> None:
-        tr.moving_ended_by = rule
+        tr.moving_state.ended_by(rule)
         tr.fail("the NMPC had no plan left", step.meas)
 
     return action
