@@ -29,8 +29,8 @@ def _end_here(tr, step: fsm.Step) -> None:
 
 
 def _stop_now(tr, step: fsm.Step) -> None:
-    if tr.held_beta is None:
-        tr.held_beta = step.meas.beta.copy()
+    if tr.phase.held_beta is None:
+        tr.phase.hold(step.meas.beta)
     gain = tr.planner.bounded_k_stop(tr.estimate.twist(step.meas.beta[0]))
     tr.begin_stopping(step, STOP_REQUESTED, gain)
 
