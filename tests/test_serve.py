@@ -128,6 +128,12 @@ def test_a_requested_stop_brings_the_base_to_rest_by_the_stop_planner(when):
 
 # ------------------------------------------------------------------------------- the process, on the simulator
 
+# s: the loop-stall watchdog (hardware.control_overrun, 0.1 s) of the serve runs against the fake robots, which test
+# serve and not that watchdog (tests/test_watchdogs.py does): on 2 cores at load 4-6 a step of serve's was measured
+# 0.171 s after its measurement once (a run stopped, exit 1); these tests tolerate such stalls up to 0.3 s.
+LOADED_OVERRUN = 0.3
+
+
 def robot_file(tmp_path, name="mpo700", **hardware) -> str:
     """A copy of a shipped robot file with `hardware` keys changed (serve={...}, pose_source=...)."""
     import yaml
@@ -281,7 +287,9 @@ def test_serve_drives_a_ros_robot(tmp_path, target, robot, fake):
             drive = lambda m: list(m.data)  # noqa: E731
         odometry = bus.spy("odom", Odometry)
         # At 0.15 m/s: the fake robots' tracking suffers from a starved CPU (load 14 on 2 cores: 0.3 m off at 0.3 m/s).
-        serve = Serve(bus, target=target, robot=robot_file(tmp_path, robot, serve={"speed": 0.15}))
+        # The loop-stall watchdog at 0.3 s (LOADED_OVERRUN): what this test asks is serve's, not that watchdog's.
+        serve = Serve(bus, target=target, robot=robot_file(tmp_path, robot, serve={"speed": 0.15},
+                                                           control_overrun=LOADED_OVERRUN))
         from serve_bus import wait_for
 
         wait_for(lambda: len(commands.messages) > 20)
@@ -445,7 +453,8 @@ def test_a_ros_node_sends_a_path_and_hears_what_serve_does(tmp_path, target, rob
     bus = bus_for(tmp_path, robot, target, fake)
     try:
         bus.start_fake()
-        serve = Serve(bus, target=target, robot=robot_file(tmp_path, robot, serve={"speed": 0.15}))
+        serve = Serve(bus, target=target, robot=robot_file(tmp_path, robot, serve={"speed": 0.15},
+                                                           control_overrun=LOADED_OVERRUN))
         node = bus.start("ros", str(WIRE_NODE.parent / "ros_serve_node.py"), "--namespace", bus.namespace,
                          executable=str(ROS_PYTHON), env=ros_node_env(bus.domain, tmp_path / "fastdds.xml"))
         assert node.wait(timeout=240) == 0, bus.output("ros")
