@@ -107,6 +107,7 @@ class RosTarget(Target):
         self.joint_state_observer = None  # called with every joint state received (swmrctl.bag records them)
 
         self.odometry_out = None
+        self._last_drive: np.ndarray | None = None  # the drive velocities last commanded (bring_to_rest's ceiling)
         # Before the participant: a signal from now on ends the wait for the robot as one while waiting does.
         self.signals.install()
         try:
@@ -270,6 +271,7 @@ class RosTarget(Target):
         self.intake.commanded(cmd)
         if not self.dry_run:
             self._publish(cmd)
+            self._last_drive = np.array(cmd.drive_velocity, float)
         self.loop.commanded(sent=not self.dry_run)
 
     def bring_to_rest(self, beta: np.ndarray) -> None:
@@ -285,6 +287,10 @@ class RosTarget(Target):
         rested = False
         try:
             _, beta, drive = self._measured_for_rest(beta)
+            if self._last_drive is not None and self._last_drive.shape == drive.shape:
+                # never faster than last commanded: after the tracker's own ramp to rest (zero sent) a stale
+                # measurement (a muted joint-state stream) must not set the wheels going again
+                drive = np.sign(drive) * np.minimum(np.abs(drive), np.abs(self._last_drive))
             start = time.monotonic()
             ramp = RestRamp(beta, drive, min(-self.bounds.drive_acceleration[0], self.bounds.drive_acceleration[1]),
                             min(-self.bounds.drive_velocity[0], self.bounds.drive_velocity[1]), start)
