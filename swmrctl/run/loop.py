@@ -183,6 +183,13 @@ class _LastMeasured:
     meas: Measurement | None = None  # the last measurement taken
     beta: np.ndarray | None = None  # the steering of the last usable measurement (what bring_to_rest holds)
     ramping: bool = False  # the failure's rest ramp is under way (a failure within it ends it: bring_to_rest)
+    wall: float = 0.0  # when `meas` was taken (perf_counter)
+
+
+# s: a failure this long after the last measurement (the loop stalled: a stopped process, a starved CPU) ramps the
+# wheels down from rest, not from that measurement's speeds: what the wheels did since is unknown, and a driver's
+# own command timeout (the MPO-700's 0.1 s) has stopped them meanwhile
+STALE_MEASUREMENT = 0.1
 
 
 def _steps(log: RunLog, last: _LastMeasured, tracker: Tracker, target: Target, max_duration: float, on_step,
@@ -216,7 +223,7 @@ def _one_step(log: RunLog, last: _LastMeasured, tracker: Tracker, target: Target
               sink: LogSink | None) -> None:
     """Measure, step the tracker, clamp, command, record one control step."""
     truth = target.true_pose()
-    last.meas = meas
+    last.meas, last.wall = meas, time.perf_counter()
     if np.all(np.isfinite(meas.beta)) and len(meas.beta) == tracker.n:
         last.beta = meas.beta
     failures, fallbacks = tracker.nmpc_failures, tracker.fallback_steps
@@ -247,7 +254,10 @@ def _rest_after_failure(log: RunLog, last: _LastMeasured, tracker: Tracker, targ
     period = tracker.period
     try:
         if not tracker.finished:
-            tracker.fail(why, last.meas)
+            meas = last.meas
+            if realtime and meas is not None and time.perf_counter() - last.wall > STALE_MEASUREMENT:
+                meas = Measurement(meas.t, meas.pose, meas.beta, drive=np.zeros(tracker.n))
+            tracker.fail(why, meas)
         clock = _Pace(period, realtime)
         measurable = True
         limit = last.meas.t + tracker.ramp.duration() + 2.0 + 10 * period if tracker.ramp else last.meas.t
