@@ -340,7 +340,7 @@ def test_tangent_of_a_path_that_halts_is_rejected():
     with pytest.raises(ConfigError, match="s = 0.500") as caught:
         build_reference(config)
     assert caught.value.key == "orientation.mode"
-    fixed = trajectory_from_dict({**config.model_dump(by_alias=True), "orientation": {"mode": "fixed"}})
+    fixed = trajectory_from_dict({**config.model_dump(by_alias=True, exclude_none=True), "orientation": {"mode": "fixed"}})
     assert build_reference(fixed).final_pose()[:2] == pytest.approx([0, 0], abs=1e-9)
 
 
