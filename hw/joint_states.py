@@ -92,8 +92,9 @@ class JointStateIntake:
                                   f"velocity for {', '.join(unknown)}")
         return position, velocity
 
-    def take(self, msg: JointState) -> None:
-        """Take one joint state: checked, and integrated into the odometry if its stamp is accepted."""
+    def take(self, msg: JointState, queued: bool = False) -> None:
+        """Take one joint state: checked, and integrated into the odometry if its stamp is accepted (`queued`: a
+        newer one was taken with it, StampCheck)."""
         position, velocity = self._values(msg)
         received, clock = time.monotonic(), time.time()
         wheels = self.joints.to_wheels(position, velocity)
@@ -102,7 +103,7 @@ class JointStateIntake:
         if self.received_at is not None:
             self.received_at = received  # the joint states arrive (whether their stamps are accepted or not)
         # Integrate with the driver's stamps (they date the encoder readings), if the clock bears them out.
-        if not self.stamps.accept(stamp, clock):
+        if not self.stamps.accept(stamp, clock, queued):
             return
         # The drive joints' positions are not used but sent back (the driver ignores them): never a NaN.
         self.rolling_angle = np.nan_to_num(wheels.rolling_angle)

@@ -15,6 +15,16 @@ QOS = Qos(
     Policy.History.KeepLast(10),
 )
 
+# What a robot target's readers of the robot's own streams keep: 100 samples (1 s of joint states at 100 Hz), so
+# that a control step that comes late (up to the loop-stall watchdog's `control_overrun`) still takes in every
+# joint state published meanwhile and the odometry integrates them all, instead of finding a gap in their stamps
+# that the robot did not make. History is not a requested/offered policy: any writer's QoS matches it.
+INPUT_QOS = Qos(
+    Policy.Reliability.Reliable(duration(milliseconds=100)),
+    Policy.Durability.Volatile,
+    Policy.History.KeepLast(100),
+)
+
 
 def refuse_non_finite(what: str, *values) -> None:
     """Raise ValueError, before anything is sent, if any of the values is not finite."""

@@ -32,6 +32,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+from cyclonedds.core import Qos
 from cyclonedds.domain import DomainParticipant
 from cyclonedds.pub import DataWriter
 from cyclonedds.sub import DataReader
@@ -46,7 +47,7 @@ from .joint_map import JointMap
 from .joint_states import JointStateIntake, JointStatesLost, UnknownJoints
 from .loop_watch import LoopWatch
 from .odometry_out import OdometryOut
-from .ros_dds import QOS, OneWriter, SecondWriter, refuse_non_finite
+from .ros_dds import INPUT_QOS, QOS, OneWriter, SecondWriter, refuse_non_finite
 from .ros_options import RosOptions
 from .ros_types import JointState, dds_topic
 from .stop_requests import EmergencyStop, EmergencyStopSilence, RestRamp, StopSignals
@@ -129,13 +130,14 @@ class RosTarget(Target):
             raise
 
     # ------------------------------------------------------------------ for subclasses
-    def _reader(self, key: str, data_type) -> DataReader:
+    def _reader(self, key: str, data_type, qos: Qos = QOS) -> DataReader:
         p = self._participant
-        return DataReader(p, Topic(p, self.topics[key], data_type, qos=QOS), qos=QOS)
+        return DataReader(p, Topic(p, self.topics[key], data_type, qos=QOS), qos=qos)
 
     def _robot_input(self, key: str, data_type) -> DataReader:
-        """A reader of what the robot publishes on the topic of `key`: one writer only (ros_dds.OneWriter)."""
-        reader = self._reader(key, data_type)
+        """A reader of what the robot publishes on the topic of `key`: one writer only (ros_dds.OneWriter), every
+        sample of the last second kept until a step takes it (ros_dds.INPUT_QOS)."""
+        reader = self._reader(key, data_type, INPUT_QOS)
         self._inputs.append(OneWriter(reader, self.topics[key]))
         return reader
 
@@ -222,15 +224,17 @@ class RosTarget(Target):
             time.sleep(POLL)
 
     def _receive(self) -> None:
-        foreign = None
+        foreign, ours = None, []
         for msg in self._joint_states.take(N=100):
             if isinstance(msg, JointState):
                 if self._joint_state_writer.from_robot(msg):
-                    self.intake.take(msg)
-                    if self.joint_state_observer is not None:
-                        self.joint_state_observer(msg)
+                    ours.append(msg)
                 else:
                     foreign = foreign or msg  # never used; the robot's own samples of the batch still are
+        for i, msg in enumerate(ours):
+            self.intake.take(msg, queued=i < len(ours) - 1)
+            if self.joint_state_observer is not None:
+                self.joint_state_observer(msg)
         if foreign is not None:
             raise self._joint_state_writer.foreign(foreign)
         self._take_extra()

@@ -69,7 +69,9 @@ class StampCheck:
 
     A stamp is rejected (counted, and the joint state left out of the odometry) when it is zero or not finite,
     more than `tolerance` ahead of the clock, more than `max_interval + tolerance` behind it (a clock step, a
-    second publisher, a replayed bag), not later than the last accepted one (out of order, repeated), or when it
+    second publisher, a replayed bag; a joint state taken with a newer one waited in the reader while a control
+    step came late, and may be older by the time since the last accepted one), not later than the last accepted one (out of
+    order, repeated), or when it
     is later than the last accepted one by more than the time between their arrivals plus `tolerance` (a step
     the control clock does not bear out). `accept` raises OdometryUntrusted when more than `limit` stamps were
     rejected within `window` s, or when two accepted stamps are more than `max_interval` apart (a gap the
@@ -89,14 +91,17 @@ class StampCheck:
         """Let the next accepted stamp be any time after the last one (the odometry was not in use meanwhile)."""
         self._resumed = True
 
-    def problem(self, stamp: float, clock: float) -> str | None:
-        """Why a joint state stamped `stamp` and taken at `clock` may not be integrated, or None."""
+    def problem(self, stamp: float, clock: float, queued: bool = False) -> str | None:
+        """Why a joint state stamped `stamp` and taken at `clock` may not be integrated, or None; `queued`: a newer
+        one was taken with it (its age is the late step's, not the robot's)."""
         tol = self.tolerance
         if not math.isfinite(stamp) or stamp <= 0.0:
             return "zero"
         if stamp - clock > tol:
             return "ahead of the clock"
-        if clock - stamp > self.max_interval + tol:
+        # A queued joint state may be older by the time since the last one was accepted (the step's lateness).
+        late = clock - self.clock if queued and self.clock is not None else 0.0
+        if clock - stamp > self.max_interval + tol + late:
             return "behind the clock"
         if self.stamp is not None:
             if stamp <= self.stamp:
@@ -105,15 +110,18 @@ class StampCheck:
                 return "interval longer than its arrival interval"
         return None
 
-    def accept(self, stamp: float, clock: float) -> bool:
-        """Whether the odometry may integrate a joint state stamped `stamp` [s], taken when the clock read `clock`."""
-        reason = self.problem(stamp, clock)
+    def accept(self, stamp: float, clock: float, queued: bool = False) -> bool:
+        """Whether the odometry may integrate a joint state stamped `stamp` [s], taken when the clock read `clock`
+        (`queued`: with a newer one)."""
+        reason = self.problem(stamp, clock, queued)
         if reason is None:
             if self.stamp is not None and stamp - self.stamp > self.max_interval and not self._resumed:
                 raise OdometryUntrusted(
                     f"the joint states' stamps jump {stamp - self.stamp:.3f} s (more than {self.max_interval:g} s): "
                     "the odometry has a gap")
-            self.stamp, self.clock, self._resumed = stamp, clock, False
+            # a queued one keeps the clock of the last taken before it: its batch shares one lateness
+            keep = queued and self.clock is not None
+            self.stamp, self.clock, self._resumed = stamp, self.clock if keep else clock, False
             self.accepted += 1
             return True
         self.rejected += 1

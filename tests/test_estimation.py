@@ -123,6 +123,24 @@ def test_an_interval_is_trusted_only_as_far_as_the_arrival_times_bear_it_out():
     assert check.accept(NOW + 0.02, NOW + 0.02)
 
 
+def test_joint_states_queued_behind_a_late_step_are_integrated_and_nothing_older():
+    """A step 0.25 s late takes 25 joint states at once: the older ones waited in the reader (their age is the
+    step's lateness), only the newest is held to the clock; a stamp older than the lateness is still rejected."""
+    check = fresh_check(limit=1000)
+    assert check.accept(NOW, NOW)
+    late = NOW + 0.25
+    batch = [NOW + k * 0.01 for k in range(1, 26)]
+    assert not check.accept(batch[0], late)  # alone, 0.24 s behind the clock
+    assert all(check.accept(stamp, late, queued=k < len(batch) - 1) for k, stamp in enumerate(batch))
+    assert check.accepted == 26
+    check = fresh_check(limit=1000)
+    assert check.accept(NOW, NOW)
+    assert not check.accept(NOW + 0.005 - 3600.0, late, queued=True)  # out of order
+    check = fresh_check(limit=1000)
+    assert not check.accept(NOW - 0.3, NOW, queued=True)  # nothing accepted yet: no lateness to allow for
+    assert check.reasons == {"behind the clock": 1}
+
+
 def test_too_many_rejected_stamps_or_a_gap_make_the_odometry_untrusted():
     check = fresh_check(limit=10)
     assert check.accept(NOW, NOW)

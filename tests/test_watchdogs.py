@@ -27,7 +27,7 @@ from swmrctl.config import load_robot  # noqa: E402
 from swmrctl.errors import RunFailed  # noqa: E402
 from swmrctl.run.loop import run_loop  # noqa: E402
 
-from conftest import edited, shipped_text, write_file  # noqa: E402
+from conftest import edited, shipped_data, shipped_text, write_file, write_yaml  # noqa: E402
 from test_mpo700 import ROBOT as MPO700, bus, drive_velocities, moving  # noqa: E402,F401  (bus: the fixture)
 
 SWERVE3 = load_robot("swerve3")
@@ -190,6 +190,39 @@ def test_a_stall_while_the_joint_states_are_taken_in_is_the_loops(bus, monkeypat
     after = [msg for at, msg in commands.messages if at > resumed[0]]
     assert after and all(drive_velocities(msg) == [0.0] * MPO700.n for msg in after)
     assert_brought_to_rest(commands)
+
+
+def test_a_late_step_within_the_overrun_loses_no_joint_state(bus, tmp_path, monkeypatch):
+    """CI at load 8-10: serve's step came 0.17 s late (within its control_overrun), the reader kept only the last
+    10 of the 17 joint states published meanwhile, and the odometry saw its stamps jump 0.17 s ("the odometry has a
+    gap": the robot's fault, a run failed). A late step within the overrun is the loop's to count, not a gap: the
+    reader keeps a second of joint states and every one is integrated."""
+    data = shipped_data("robot", "mpo700")
+    data["hardware"]["control_overrun"] = 0.4
+    robot = write_yaml(tmp_path, "mpo700-overrun.yaml", data)
+    bus.start_fake()
+    scenario = build_scenario(str(robot), str(quarter_turn(tmp_path)), "clarabel-rti")
+    target = Mpo700(scenario.robot, scenario.reference.start_pose(), bus.ros)
+    receive, steps, late = target._receive, itertools.count(), []
+
+    def late_receive():
+        if next(steps) == 150:
+            before = target.intake.stamps.accepted
+            time.sleep(0.25)  # 25 joint states at the fake's 100 Hz come meanwhile
+            receive()
+            late.append(target.intake.stamps.accepted - before)
+        else:
+            receive()
+
+    monkeypatch.setattr(target, "_receive", late_receive)
+    try:
+        result = run_loop(scenario.tracker, target, 60.0, realtime=True)
+    except RunFailed as failed:
+        raise AssertionError(f"{failed} after {next(steps) - 1} steps") from None
+    finally:
+        target.close()
+    assert late and late[0] >= 20, late  # every joint state of the late step's 0.25 s taken in and accepted
+    assert result.failure is None, result.failure
 
 
 # --------------------------------------------------------------------------------------- every way to stop
