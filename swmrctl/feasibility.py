@@ -34,6 +34,7 @@ QUANTITIES = ("drive_velocity", "drive_acceleration", "steer_velocity")
 _DIFFERENCE_STEP = 1e-5  # in s ∈ [0, 1]: the central difference of A_i(s) (smooth, evaluated exactly)
 _TIME_STEP = 0.005  # s: the check's grid, at most _MOST_POINTS
 _MOST_POINTS = 100_001
+CHECK_CHUNK = 8192  # grid points evaluated at a time by `check` (its memory: a few MB, whatever the duration)
 _SLACK = 1.0 + 1e-9  # a ratio this close to 1 is on the limit, not beyond it
 
 
@@ -205,27 +206,43 @@ def wheel_series(robot: RobotConfig, reference: Reference, signs: np.ndarray, t:
 
 def check(robot: RobotConfig, reference: Reference, *, margin: float | None = None, start_steering=None) -> Feasibility:
     """The reference's wheel quantities against the robot's limits shrunk by `margin` (default the robot's
-    nmpc.bound_margin), where it passes near a singularity, and the fastest feasible duration of its timing."""
+    nmpc.bound_margin), where it passes near a singularity, and the fastest feasible duration of its timing.
+
+    The grid is evaluated CHECK_CHUNK times at a time and reduced as it goes (the largest fraction of each limit
+    and where, the slow joints' intervals): the same result as on the whole grid at once, in memory that does not
+    grow with the reference's duration."""
     margin = robot.nmpc.bound_margin if margin is None else margin
     bounds = robot.bounds.shrunk(margin)
-    series = wheel_series(robot, reference, branch_signs(robot, reference, start_steering))
+    signs = branch_signs(robot, reference, start_steering)
+    grid = time_grid(reference.duration)
+    best = {quantity: None for quantity in QUANTITIES}  # (fraction, value, t, wheel): its worst point so far
+    slow = _SlowJoints(robot)
+    for first in range(0, len(grid), CHECK_CHUNK):
+        series = wheel_series(robot, reference, signs, grid[first:first + CHECK_CHUNK])
+        for quantity in QUANTITIES:
+            values = getattr(series, quantity)
+            fraction = ratio(values, getattr(bounds, quantity))
+            k, wheel = np.unravel_index(int(np.argmax(fraction)), fraction.shape)
+            top = float(fraction[k, wheel])
+            # as argmax on the whole grid: ties go to the earlier point, and a NaN (a singular point) beats any number
+            held = best[quantity]
+            if held is None or top > held[0] or (np.isnan(top) and not np.isnan(held[0])):
+                best[quantity] = (top, float(values[k, wheel]), float(series.t[k]), int(wheel))
+        slow.add(series)
+        del series, values, fraction  # before the next chunk's are made
     worst, peak, scale = None, {}, 0.0
     for quantity in QUANTITIES:
-        values = getattr(series, quantity)
+        top, value, t, wheel = best[quantity]
         limits = getattr(bounds, quantity)
-        fraction = ratio(values, limits)
-        k, wheel = np.unravel_index(int(np.argmax(fraction)), fraction.shape)
-        top = float(fraction[k, wheel])
         peak[quantity] = top
         # velocities scale with 1/c under t -> c t, accelerations with 1/c²
         scale = max(scale, top if quantity != "drive_acceleration" else float(np.sqrt(max(top, 0.0))))
-        value = float(values[k, wheel])
         if worst is None or top > worst["ratio"]:
-            worst = {"wheel": int(wheel) + 1, "quantity": quantity, "t": float(series.t[k]), "value": value,
+            worst = {"wheel": wheel + 1, "quantity": quantity, "t": t, "value": value,
                      "limit": limits[1] if value >= 0 else limits[0], "ratio": top}
     return Feasibility(
         feasible=bool(worst["ratio"] <= _SLACK), duration_s=float(reference.duration), worst=worst,
-        fastest_duration_s=float(reference.duration * scale), near_singular=near_singular(robot, series),
+        fastest_duration_s=float(reference.duration * scale), near_singular=slow.intervals(),
         peak=peak, margin=margin,
     )
 
@@ -235,27 +252,73 @@ def near_singular(robot: RobotConfig, series: WheelSeries) -> list[dict]:
     constraints then need their slack, and a joint at rest leaves its wheel's steering undefined): each interval
     with its wheel, times, least joint speed and whether the ICR lies on the steering axis. The resting start and
     end, which Starting and Stopping drive, are not counted."""
-    from .kinematics import WheelKinematics
+    slow = _SlowJoints(robot)
+    slow.add(series)
+    return slow.intervals()
 
-    epsilon = robot.nmpc.sign_epsilon
-    speed, t = series.joint_speed, series.t
-    clear = np.all(speed >= epsilon, axis=1)
-    if not clear.any():
-        first, last = 0, len(t) - 1
-    else:
-        first, last = int(np.argmax(clear)), len(t) - 1 - int(np.argmax(clear[::-1]))
-    found = []
-    fastest = np.maximum(speed.max(axis=1), 1e-12)
-    for wheel in range(speed.shape[1]):
-        slow = np.zeros(len(t), bool)
-        slow[first:last + 1] = speed[first:last + 1, wheel] < epsilon
-        edges = np.flatnonzero(np.diff(np.concatenate([[0], slow.astype(int), [0]])))
-        for start, stop in zip(edges[::2], edges[1::2]):
-            span = slice(start, stop)
-            found.append({
-                "wheel": wheel + 1, "t_from": float(t[start]), "t_to": float(t[stop - 1]),
-                "duration_s": float(t[stop - 1] - t[start]),
-                "min_joint_speed": float(speed[span, wheel].min()),
-                "icr_on_joint": bool(np.any(speed[span, wheel] < WheelKinematics.ON_JOINT * fastest[span])),
-            })
-    return sorted(found, key=lambda near: near["t_from"])
+
+class _SlowJoints:
+    """near_singular, fed the series a piece at a time (in order of time): every run of a joint slower than
+    sign_epsilon as it goes, with its least speed and whether the ICR is on the joint, and the first and last time
+    every joint is clear of it (the moving part). A run inside the moving part lies wholly inside it (every joint is
+    clear at both its ends), so the runs kept are those that start and end within it."""
+
+    def __init__(self, robot: RobotConfig):
+        self.epsilon = robot.nmpc.sign_epsilon
+        self.clear_first = self.clear_last = None  # times of the first and last point with every joint clear
+        self.t_first = self.t_last = None  # the series' first and last time
+        self.open: dict[int, dict] = {}  # by wheel: its run still going at the end of the last piece
+        self.runs: list[dict] = []
+
+    def add(self, series: WheelSeries) -> None:
+        from .kinematics import WheelKinematics
+
+        speed, t = series.joint_speed, series.t
+        if not len(t):
+            return
+        if self.t_first is None:
+            self.t_first = float(t[0])
+        self.t_last = float(t[-1])
+        clear = np.all(speed >= self.epsilon, axis=1)
+        if clear.any():
+            if self.clear_first is None:
+                self.clear_first = float(t[int(np.argmax(clear))])
+            self.clear_last = float(t[len(t) - 1 - int(np.argmax(clear[::-1]))])
+        fastest = np.maximum(speed.max(axis=1), 1e-12)
+        for wheel in range(speed.shape[1]):
+            slow = speed[:, wheel] < self.epsilon
+            edges = np.flatnonzero(np.diff(np.concatenate([[0], slow.astype(int), [0]])))
+            for start, stop in zip(edges[::2], edges[1::2]):
+                span = slice(start, stop)
+                piece = {"t_from": float(t[start]), "t_to": float(t[stop - 1]),
+                         "min_joint_speed": float(speed[span, wheel].min()),
+                         "icr_on_joint": bool(np.any(speed[span, wheel] < WheelKinematics.ON_JOINT * fastest[span]))}
+                going = self.open.pop(wheel, None)
+                if going is not None and start == 0:  # the run of the piece before goes on
+                    piece = {"t_from": going["t_from"], "t_to": piece["t_to"],
+                             "min_joint_speed": min(going["min_joint_speed"], piece["min_joint_speed"]),
+                             "icr_on_joint": going["icr_on_joint"] or piece["icr_on_joint"]}
+                elif going is not None:
+                    self._close(wheel, going)
+                if stop == len(t):
+                    self.open[wheel] = piece
+                else:
+                    self._close(wheel, piece)
+            if wheel in self.open and not slow[-1]:
+                self._close(wheel, self.open.pop(wheel))
+
+    def _close(self, wheel: int, run: dict) -> None:
+        self.runs.append({"wheel": wheel + 1, "t_from": run["t_from"], "t_to": run["t_to"],
+                          "duration_s": run["t_to"] - run["t_from"], "min_joint_speed": run["min_joint_speed"],
+                          "icr_on_joint": run["icr_on_joint"]})
+
+    def intervals(self) -> list[dict]:
+        for wheel, run in sorted(self.open.items()):
+            self._close(wheel, run)
+        self.open.clear()
+        if self.clear_first is None:  # no point is clear: the whole series counts
+            first, last = self.t_first, self.t_last
+        else:
+            first, last = self.clear_first, self.clear_last
+        found = [run for run in self.runs if run["t_from"] >= first and run["t_to"] <= last]
+        return sorted(found, key=lambda near: (near["t_from"], near["wheel"]))

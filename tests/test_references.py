@@ -149,6 +149,56 @@ def test_check_finds_where_the_reference_passes_near_a_singularity():
     assert "slower than sign_epsilon" in found.describe()
 
 
+SHIPPED = ["circle-fast", "circle-inward", "circle-tangent", "lemniscate", "line", "quick-slalom", "slalom"]
+
+
+@pytest.mark.parametrize("robot_name", ["mpo700", "duo2"])
+def test_the_check_in_chunks_finds_what_it_finds_on_the_whole_grid(robot_name, monkeypatch):
+    """check evaluates its grid CHECK_CHUNK points at a time: the worst point, the peaks and the near-singular
+    intervals (a slow joint's interval across a chunk's border included) are those of the whole grid at once."""
+    from swmrctl import feasibility
+
+    robot = load_robot(robot_name)
+    a, b = map(float, robot.positions[0])  # wheel 1's joint kept on the circle's centre: the base turns about it
+    configs = [load_trajectory(name) for name in SHIPPED] + [trajectory_from_dict(
+        {"name": "about-joint", "path": {"type": "circle", "radius": math.hypot(a, b)},
+         "orientation": {"mode": "inward", "offset": -math.atan2(b, a)}, "timing": {"duration": 30}})]
+    seen_near = 0
+    for config in configs:
+        reference = build_reference(config, robot)
+        found = {}
+        for chunk in (10**9, 1000, 777):  # the whole grid at once; (2001 points:) the last chunk one point
+            monkeypatch.setattr(feasibility, "CHECK_CHUNK", chunk)
+            found[chunk] = json.dumps(check(robot, reference, start_steering=config.start_steering).as_json())
+        assert len(set(found.values())) == 1, (config.name, found)
+        seen_near += bool(json.loads(found[10**9])["near_singular"])
+    assert seen_near  # intervals were merged across borders, not only absent
+
+
+def test_the_checks_memory_does_not_grow_with_the_references_duration(tmp_path):
+    """The check of an hour's reference allocates no more at its peak than that of a minute's, within 2 MB: its
+    grid (100 001 points, 36 ms apart) is evaluated a chunk at a time (it took 60 MB more at once)."""
+    import tracemalloc
+
+    robot = load_robot("mpo700")
+    peaks = {}
+    for minutes in (1, 60):
+        data = {"name": "circle", "path": {"type": "circle", "center": [0.0, 1.0], "radius": 1.0,
+                                           "start_angle_deg": -90, "turns": 2 * minutes},
+                "orientation": {"mode": "tangent"}, "timing": {"duration": 60 * minutes, "profile": "smooth",
+                                                                "ramp": 3.0}}
+        reference = build_reference(trajectory_from_dict(data), robot)
+        check(robot, reference)  # compiled and cached before it is measured
+        tracemalloc.start()
+        try:
+            found = check(robot, reference)
+            peaks[minutes] = tracemalloc.get_traced_memory()[1]
+        finally:
+            tracemalloc.stop()
+        assert found.feasible
+    assert peaks[60] - peaks[1] < 2e6, peaks
+
+
 def test_track_warns_of_an_infeasible_reference_and_strict_refuses_it(tmp_path):
     result = invoke("track", "--trajectory", "circle-fast", "--strict", "-q", "--out", str(tmp_path / "run"))
     assert result.exit_code == 2 and "--strict" in result.output and "wheel" in result.output, result.output
