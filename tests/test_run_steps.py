@@ -84,3 +84,36 @@ def test_an_hours_reference_is_tabulated_in_bounded_memory_and_stays_exact(tmp_p
     t = np.concatenate([np.linspace(2.8, 3.2, 2001), np.linspace(3596.8, 3597.2, 2001)])
     for got, want, tol in zip(table.sample(t), exact.sample(t), (3e-8, 3e-6, 1e-3)):
         np.testing.assert_allclose(got, want, rtol=0, atol=tol)
+
+
+def test_a_run_with_an_event_every_step_keeps_its_first_and_last_events_in_bounded_memory(monkeypatch):
+    """An hour whose solver fails at every step has 270 000 events: the log keeps the first and the last
+    EVENTS_KEPT and one event that counts those between (the summary's `events`), in memory that does not grow."""
+    import tracemalloc
+    from types import SimpleNamespace
+
+    from swmrctl.run import loop
+
+    def events_of(steps: int):
+        log = loop.RunLog(1 / 75)
+        monkeypatch.setattr(log.steps, "add", lambda *args: (0.0, 0.0))  # the events only
+        tracemalloc.start()
+        try:
+            for k in range(steps):
+                log.add(SimpleNamespace(t=k / 75, info=SimpleNamespace(events=[f"solver failed ({k % 7})"])), False)
+            grown = tracemalloc.get_traced_memory()[0]
+        finally:
+            tracemalloc.stop()
+        return log, grown
+
+    few, _ = events_of(300)
+    assert few.events == [(k / 75, f"solver failed ({k % 7})") for k in range(300)]
+    small, small_memory = events_of(3 * loop.EVENTS_KEPT)
+    log, memory = events_of(60_000)
+    kept = loop.EVENTS_KEPT
+    events = log.events
+    assert len(events) == 2 * kept + 1 and events[:kept] == [(k / 75, f"solver failed ({k % 7})") for k in range(kept)]
+    assert events[-1] == (59_999 / 75, f"solver failed ({59_999 % 7})")
+    t, gap = events[kept]
+    assert gap.startswith(f"{60_000 - 2 * kept} events left out") and t == kept / 75
+    assert memory - small_memory < 50_000, (small_memory, memory)

@@ -9,6 +9,7 @@ import math
 import signal
 import threading
 import time
+from collections import deque
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Callable, Protocol
@@ -19,6 +20,8 @@ from ..errors import RunFailed
 from ..interfaces import Bounds, Measurement, State, Target, WheelCommand
 from ..tracker import StepInfo, Tracker
 from .steps import END_WINDOW, VIOLATION_TOLERANCE, StepRecord
+
+EVENTS_KEPT = 512  # the run's first and its last events kept (RunLog.events); those between are counted
 
 
 
@@ -49,7 +52,6 @@ class RunLog:
     keep_rows: bool = False  # keep every StepRow in `rows` (tests, figures of one run); the summary needs none
     rows: list[StepRow] = field(default_factory=list)
     steps: StepRecord = field(init=False)
-    events: list[tuple[float, str]] = field(default_factory=list)
     wall_s: float = float("nan")  # wall time of the whole loop: target, tracker and log, every step
     counters: dict = field(default_factory=dict)  # the target's (Target.counters), into the summary as they are
     failure: str | None = None  # why the loop ended before the run did (the robot brought to rest)
@@ -57,6 +59,30 @@ class RunLog:
 
     def __post_init__(self):
         self.steps = StepRecord(self.period, keep=self.keep_rows)
+        # the events (t, text) in bounded memory: the first and the last EVENTS_KEPT, and how many between them
+        # (a run whose solver fails at every step for an hour has an event a step)
+        self._first_events: list[tuple[float, str]] = []
+        self._last_events: deque[tuple[float, str]] = deque(maxlen=EVENTS_KEPT)
+        self._left_out = 0
+        self._left_out_from = math.nan  # the time of the first event left out
+
+    @property
+    def events(self) -> list[tuple[float, str]]:
+        """The run's events in order, (t, text); beyond 2 EVENTS_KEPT, the first and the last EVENTS_KEPT with one
+        event between them that says how many were left out there."""
+        gap = [(self._left_out_from, f"{self._left_out} events left out (the summary keeps the first {EVENTS_KEPT} "
+                                     f"and the last {EVENTS_KEPT})")] if self._left_out else []
+        return self._first_events + gap + list(self._last_events)
+
+    def _event(self, t: float, text: str) -> None:
+        if len(self._first_events) < EVENTS_KEPT:
+            self._first_events.append((t, text))
+            return
+        if len(self._last_events) == EVENTS_KEPT:
+            if not self._left_out:
+                self._left_out_from = self._last_events[0][0]
+            self._left_out += 1
+        self._last_events.append((t, text))
 
     def __len__(self) -> int:
         return len(self.steps)
@@ -72,7 +98,7 @@ class RunLog:
         `fallbacks` fallback steps in it (`end_window`: it is in the summary's end-of-run window). Returns the step's
         (e_p, e_theta)."""
         for e in row.info.events:
-            self.events.append((row.t, e))
+            self._event(row.t, e)
         if self.keep_rows:
             self.rows.append(row)
         return self.steps.add(row, violated, failures, fallbacks, end_window)
@@ -83,7 +109,10 @@ class RunLog:
             last = self.steps.last_t(steps) if steps else -math.inf
             self.steps.truncate(steps)
             del self.rows[steps:]
-            self.events = [(t, e) for t, e in self.events if t <= last]
+            self._first_events = [(t, e) for t, e in self._first_events if t <= last]
+            self._last_events = deque(((t, e) for t, e in self._last_events if t <= last), maxlen=EVENTS_KEPT)
+            if not self._left_out_from <= last:  # every event left out came after the steps kept
+                self._left_out, self._left_out_from = 0, math.nan
         self.log_failure = why
 
 
