@@ -115,3 +115,27 @@ def test_no_approach_within_its_tolerance_beyond_the_goal_or_when_switched_off(t
         assert summary["final"]["e_theta"] == pytest.approx(abs(rest[2]), abs=1e-9)
         assert tracker.finished and tracker.final_approach is None
 
+
+
+HARSH = dict(steer_lag=0.1, drive_lag=0.1, latency_steps=2, noise_position=0.001, noise_heading=0.002,
+             noise_steering=0.005, noise_drive=0.01)
+
+
+@pytest.mark.parametrize("n, seed", [(6, 1), (8, 2)])
+def test_a_final_approach_under_steering_noise_five_times_noicr_tolerance_ends(tmp_path, n, seed):
+    """The campaign's class B: with 5 mrad of steering noise (noicr_tolerance 1 mrad) no step had every wheel of a
+    6- or 8-wheeled base within the tolerance, and the final approach's NoICR steered on until the run's time ran
+    out (60 s and more). Now its NoICR lands on the mean error, the move is made, and the run ends at rest on the
+    goal within a few seconds."""
+    rng = np.random.default_rng(200 + n)
+    robot = robot_file(tmp_path, f"random{n}", *random_robot(rng, n))
+    tracker, summary, truth = stopped_off_the_goal(robot, (0.002, 0.0, 0.017), SimOptions(**HARSH, seed=seed))
+    ctl = robot.control
+    assert summary["fault"] is None and tracker.finished, summary["events"]
+    assert 1 <= summary["final_approaches"] <= ctl.approach_attempts
+    assert summary["duration_s"] <= 15.0  # NoICR 1-4 s, the move 1-2 s, each approach
+    final = summary["final"]
+    assert final["e_p"] <= ctl.approach_distance and final["e_theta"] <= ctl.approach_angle, summary["events"]
+    assert summary["bounds"]["violations"] == 0 and summary["singularity"]["steering_flips"] == 0
+    e_p, e_theta = pose_errors(truth, tracker.ref.final_pose())
+    assert e_p <= 0.01 and e_theta <= 0.01

@@ -12,6 +12,7 @@ from swmrctl.interfaces import Measurement, State
 from swmrctl.kinematics import integrate_pose
 from swmrctl.tracker import Tracker
 from swmrctl.tracker.fsm import RULES
+from swmrctl.tracker.phases import NOICR_GRACE, NOICR_PATIENCE, NOICR_WINDOW, settle_time
 from swmrctl.tracker.stop_planner import CLOSEST_AFTER_END, Approach
 from swmrctl.trajectory import build_reference
 
@@ -56,10 +57,10 @@ def icr_on_joint_1(tr):
 
 def test_the_rules_are_one_table_with_a_name_and_an_event_each():
     names = [rule.name for rule in RULES]
-    assert names == ["initial_icr", "initial_no_icr", "landed", "start_configuration_needed",
+    assert names == ["initial_icr", "initial_no_icr", "landed", "noicr_overdue", "start_configuration_needed",
                      "trajectory_available", "start_speed_reached", "overrun", "turns_back", "at_rest_on_goal",
                      "nearest_rest", "closest_after_end", "crawling", "no_plan", "final_approach",
-                     "final_approach_start", "final_approach_stop", "at_rest"]
+                     "final_approach_overdue", "final_approach_start", "final_approach_stop", "at_rest"]
     events = [rule.event for rule in RULES if rule.event is not None]
     assert len(set(events)) == len(events)
     moving_ends = [rule for rule in RULES if rule.source is State.MOVING]
@@ -99,6 +100,42 @@ def test_not_landed_while_off_target_or_without_icr(tracker):
     tracker.landed = True
     _, info = step(tracker, pose, NO_ICR)  # landed, but the wheels admit no ICR
     assert info.rules == [] and tracker.state == State.NOICR
+
+
+def test_landed_on_the_mean_error_under_steering_noise(tracker):
+    """Measurements 5 mrad apart around the target (noise 5x noicr_tolerance): no single one within it, their mean
+    over NOICR_WINDOW is, and NoICR lands on that mean (it had never landed: a final approach steered on for a
+    minute)."""
+    pose, target = start_pose(tracker), start_beta(tracker)
+    tracker.state = State.NOICR
+    window = round(NOICR_WINDOW / tracker.period)
+    for k in range(window - 1):
+        _, info = step(tracker, pose, target + 0.005 * (-1) ** k, t=T + k * tracker.period)
+        assert info.rules == [] and not tracker.landed
+    cmd, info = step(tracker, pose, target + 0.005 * (-1) ** (window - 1), t=T + (window - 1) * tracker.period)
+    assert tracker.landed and info.state == State.NOICR
+    mean = 0.005 * (-1 if window % 2 else 0) / window  # the odd one out
+    np.testing.assert_allclose(cmd.steer_rate, np.full(tracker.n, mean / tracker.period), atol=1e-12)
+    _, info = step(tracker, pose, target, t=T + window * tracker.period)
+    assert info.rules[0] == "landed" and info.state == State.READY
+
+
+def test_noicr_overdue(tracker):
+    """Wheels that do not follow NoICR's commands (measured where they were): after NOICR_PATIENCE times the time
+    the regulation needs, a fault, and the run ends at rest."""
+    pose, beta = start_pose(tracker), start_beta(tracker) + 0.2
+    tracker.state = State.NOICR
+    step(tracker, pose, beta)
+    limit = tracker.noicr.limit
+    ctl = tracker.ctl
+    needed = settle_time(0.2, ctl.noicr_tolerance, ctl.noicr_gain, min(-tracker.steer_lo, tracker.steer_hi))
+    assert limit == pytest.approx(NOICR_PATIENCE * needed + NOICR_WINDOW + NOICR_GRACE)
+    assert needed == pytest.approx(np.log(0.2 / ctl.noicr_tolerance) / ctl.noicr_gain)  # gain x 0.2 rad: below the bound
+    _, info = step(tracker, pose, beta, t=T + limit)
+    assert info.rules == [] and info.state == State.NOICR
+    _, info = step(tracker, pose, beta, t=T + limit + tracker.period)
+    assert info.rules == ["noicr_overdue"] and info.state == State.STOPPING and not tracker.finished
+    assert tracker.fault.startswith("the wheels did not settle on the start configuration within")
 
 
 # ------------------------------------------------------------------------- Ready
@@ -381,6 +418,20 @@ def test_no_final_approach_once_the_attempts_are_spent(tracker):
     tracker.approaches = tracker.ctl.approach_attempts
     _, info = step(tracker, off_final(tracker, -0.006, 0.0, 0.0), np.zeros(tracker.n))
     assert info.rules == ["at_rest"] and tracker.finished
+
+
+def test_final_approach_overdue(tracker):
+    """A final approach whose wheels do not settle on its ICR is given up: the run ends at rest where it is."""
+    stopping(tracker, 0.0)
+    rest = off_final(tracker, -0.006, 0.002, 0.012)
+    step(tracker, rest, np.zeros(tracker.n))
+    beta = tracker.final_approach.beta + 0.01  # the wheels stay 10 mrad off
+    _, info = step(tracker, rest, beta)
+    limit = tracker.noicr.limit
+    _, info = step(tracker, rest, beta, t=T + limit + tracker.period)
+    assert info.rules == ["final_approach_overdue"] and info.state == State.READY and tracker.finished
+    assert tracker.fault is None and tracker.final_approach is None and len(tracker.rests) == 2
+    assert info.events[1].startswith("final approach 1: not within 0.001 rad of its ICR after")
 
 
 def approach_configured(tr, ahead, left, turn):

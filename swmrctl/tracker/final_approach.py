@@ -90,6 +90,14 @@ def begin(tr, step) -> None:
     step.events.append(f"final approach {tr.approaches}: {1e3 * e_p:.1f} mm / {1e3 * e_theta:.1f} mrad off")
 
 
+def give_up(tr, step) -> None:
+    """The move's NoICR has not landed the wheels on its ICR within its time (phases.NOICR_PATIENCE): the run ends at
+    rest where the base is (within goal_distance and goal_angle: wanted), the wheels where they are."""
+    step.events.append(f"final approach {tr.approaches}: not within {tr.ctl.noicr_tolerance:g} rad of its ICR "
+                       f"after {tr.noicr.limit:.1f} s")
+    tr.finish(step.meas)
+
+
 def start(tr, step) -> None:
     """Ready -> Starting along the move's ICR: the steering held at its angles, the fastest joint accelerating at
     a_init."""

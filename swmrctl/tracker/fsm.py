@@ -111,6 +111,16 @@ def _landed_with_icr(tr, step: Step) -> bool:
     return tr.landed and tr.has_icr(step.meas.beta)
 
 
+def _noicr_overdue(tr, step: Step) -> bool:
+    """NoICR has lasted longer than its regulation may (phases.NOICR_PATIENCE) outside a final approach."""
+    return tr.final_approach is None and tr.noicr.overdue(step.meas.t)
+
+
+def _approach_overdue(tr, step: Step) -> bool:
+    """A final approach's NoICR has lasted longer than its regulation may (phases.NOICR_PATIENCE)."""
+    return tr.final_approach is not None and tr.noicr.overdue(step.meas.t)
+
+
 def _start_configuration_needed(tr, step: Step) -> bool:
     """No ICR, one on a steering joint (that wheel could not start), or wheels that are not in the
     reference's start configuration (starting along their ICR would leave the NMPC to turn them)."""
@@ -179,6 +189,12 @@ def _approach_lands(tr, step: Step) -> bool:
 # ---------------------------------------------------------------------------------- actions
 def _regulate_steering(tr, step: Step) -> None:
     tr.noicr.aim()  # the target and the steering commanded from, both chosen at NoICR's first step
+
+
+def _noicr_failed(tr, step: Step) -> None:
+    """The wheels did not reach the start configuration: a fault, the run ends at rest (rest.py)."""
+    tr.fail(f"the wheels did not settle on the start configuration within {tr.noicr.limit:.1f} s "
+            f"(noicr_tolerance {tr.ctl.noicr_tolerance:g} rad)", step.meas)
 
 
 def _prepare_start(tr, step: Step) -> None:
@@ -258,6 +274,8 @@ RULES: tuple[Rule, ...] = (
     Rule("initial_icr", None, _has_icr, None, State.READY),
     Rule("initial_no_icr", None, lambda tr, step: not _has_icr(tr, step), None, State.NOICR),
     Rule("landed", State.NOICR, _landed_with_icr, None, State.READY, event="ICR reached"),
+    Rule("noicr_overdue", State.NOICR, _noicr_overdue, _noicr_failed, State.STOPPING,
+         event="the wheels did not settle on their target configuration"),
     Rule("start_configuration_needed", State.READY, _start_configuration_needed, _regulate_steering, State.NOICR,
          chained=False, event="start configuration needed"),
     Rule("trajectory_available", State.READY, _trajectory_available, _prepare_start, State.STARTING,
@@ -275,6 +293,8 @@ RULES: tuple[Rule, ...] = (
     # the final approach (final_approach.py): at rest off the final pose, NoICR -> Ready -> Starting -> Stopping again
     Rule("final_approach", State.STOPPING, _at_rest_off_goal, final_approach.begin, State.NOICR,
          event="at rest off the final pose: final approach"),
+    Rule("final_approach_overdue", State.NOICR, _approach_overdue, final_approach.give_up, State.READY,
+         event="final approach given up: the wheels did not settle on its ICR"),
     Rule("final_approach_start", State.READY, _approach_configured, final_approach.start, State.STARTING,
          chained=False),
     Rule("final_approach_stop", State.STARTING, _approach_lands, final_approach.stop, State.STOPPING,
@@ -282,7 +302,7 @@ RULES: tuple[Rule, ...] = (
     Rule("at_rest", State.STOPPING, _at_rest, _finish, State.READY, event="at rest"),
 )
 
-FINAL_APPROACH_RULES = ("final_approach", "final_approach_start", "final_approach_stop")
+FINAL_APPROACH_RULES = ("final_approach", "final_approach_overdue", "final_approach_start", "final_approach_stop")
 
 RULE_NAMES = tuple(rule.name for rule in RULES)
 

@@ -57,7 +57,8 @@ def noicr_command(tr, step: Step):
     if reg.target is None:
         reg.chosen(tr.start_configuration(meas.pose, meas.beta))
     beta = meas.beta if reg.beta is None else reg.beta
-    rates = reg.rates(meas.beta, tr.ctl.noicr_tolerance, tr.ctl.noicr_gain, tr.period)
+    rates = reg.rates(meas.beta, tr.ctl.noicr_tolerance, tr.ctl.noicr_gain, tr.period, meas.t,
+                      min(-tr.steer_lo, tr.steer_hi))
     rates = np.clip(rates, tr.steer_lo, tr.steer_hi)
     # Base at rest: each wheel centre circles its joint, v_iW = d * omega_i (Sect. II-B).
     cmd = WheelCommand(beta.copy(), rates, tr.kinematics.d * rates)

@@ -11,6 +11,9 @@ MovingState      Moving's: the wheels' steering set-points, the stop planner's a
 
 from __future__ import annotations
 
+import math
+from collections import deque
+
 import numpy as np
 
 from .closed_loop import RuleHold
@@ -74,6 +77,27 @@ class OpenLoopPhase:
         self.stopping_steps = 0
 
 
+# NoICR's landing under steering noise. Every wheel's measured error within noicr_tolerance at one step is the test
+# without noise; a measurement noise well above the tolerance (5 mrad against 1 mrad: the chance that 8 wheels are
+# all within it at once is 10^-6 a step) never passes it, and NoICR steered on for the rest of the run. So NoICR
+# also lands once every wheel's error averaged over NOICR_WINDOW is within the tolerance: the regulation integrates
+# gain x the measured error into the commanded angle, so that mean is the commanded angle's move over the window
+# divided by gain x NOICR_WINDOW, zero mean noise averaged out; a wheel still turning keeps it large.
+NOICR_WINDOW = 0.5  # s
+# NoICR lasts at most NOICR_PATIENCE times the time its regulation needs to bring the largest error within the
+# tolerance (settle_time), plus NOICR_WINDOW and NOICR_GRACE; beyond that the wheels are not following (a steering
+# drive that does not turn, noise the average cannot beat) and the FSM ends NoICR (fsm: noicr_overdue rules).
+NOICR_PATIENCE = 3.0
+NOICR_GRACE = 1.0  # s
+
+
+def settle_time(error: float, tolerance: float, gain: float, rate: float) -> float:
+    """s the regulation needs to bring an `error` [rad] within `tolerance`: at the steering bound `rate` [rad/s] while
+    gain x error exceeds it, then exponentially at `gain` [1/s]."""
+    linear = min(error, rate / gain)
+    return max(0.0, error - linear) / rate + math.log(max(linear / tolerance, 1.0)) / gain
+
+
 class NoIcrRegulation:
     """NoICR's steering regulation (open_loop.noicr_command steps it)."""
 
@@ -81,24 +105,44 @@ class NoIcrRegulation:
         self.target: np.ndarray | None = None  # the steering NoICR regulates to
         self.beta: np.ndarray | None = None  # the steering NoICR has commanded (None: from the measured)
         self.landed = False  # NoICR has commanded its final step onto the target
+        self.began: float | None = None  # the time of NoICR's first step
+        self.limit = math.inf  # s it may last (NOICR_PATIENCE), set at its first step
+        self.errors: deque[np.ndarray] = deque()  # the measured errors of the last NOICR_WINDOW
 
     def aim(self, target: np.ndarray | None = None, beta: np.ndarray | None = None) -> None:
         """Regulate anew to `target` from the commanded steering `beta` (None: chosen at NoICR's first step, from
         the measured angle)."""
         self.target, self.beta, self.landed = target, beta, False
+        self.began, self.limit, self.errors = None, math.inf, deque()
 
     def chosen(self, target: np.ndarray) -> None:
         """NoICR's first step has chosen the configuration to steer to."""
         self.target = target
 
-    def rates(self, measured: np.ndarray, tolerance: float, gain: float, period: float) -> np.ndarray:
-        """The steering rates of a step from the `measured` steering: `gain` times the error, or the last step's
-        that lands on the target once every wheel is within `tolerance` of it."""
+    def rates(self, measured: np.ndarray, tolerance: float, gain: float, period: float, t: float = 0.0,
+              rate: float = math.inf) -> np.ndarray:
+        """The steering rates of a step at time `t` from the `measured` steering: `gain` times the error, or the last
+        step's that lands on the target once every wheel is within `tolerance` of it, at this step or on average
+        over the last NOICR_WINDOW (`rate`: the steering bound, for how long NoICR may last)."""
         error = self.target - measured
+        if self.began is None:
+            self.began, self.errors = t, deque(maxlen=max(1, round(NOICR_WINDOW / period)))
+            needed = settle_time(float(np.max(np.abs(error))), tolerance, gain, rate)
+            self.limit = NOICR_PATIENCE * needed + NOICR_WINDOW + NOICR_GRACE
+        self.errors.append(error)
         if np.max(np.abs(error)) <= tolerance:
             self.landed = True
             return error / period  # the last step lands exactly on the target configuration
+        if len(self.errors) == self.errors.maxlen:
+            mean = np.mean(self.errors, axis=0)
+            if np.max(np.abs(mean)) <= tolerance:
+                self.landed = True
+                return mean / period  # onto the target as far as the noisy measurements tell
         return gain * error
+
+    def overdue(self, t: float) -> bool:
+        """NoICR has lasted longer than it may (NOICR_PATIENCE): its wheels have not landed, or admit no ICR there."""
+        return self.began is not None and t - self.began > self.limit
 
     def commanded(self, beta: np.ndarray) -> None:
         """Where this step's command tells the wheels to be at the next."""
