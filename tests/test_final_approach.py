@@ -139,3 +139,23 @@ def test_a_final_approach_under_steering_noise_five_times_noicr_tolerance_ends(t
     assert summary["bounds"]["violations"] == 0 and summary["singularity"]["steering_flips"] == 0
     e_p, e_theta = pose_errors(truth, tracker.ref.final_pose())
     assert e_p <= 0.01 and e_theta <= 0.01
+
+
+def test_noicr_to_the_start_configuration_lands_under_the_same_noise(tmp_path):
+    """The same test of NoICR before a run: an 8-wheeled base whose wheels stand 0.3 rad off the start configuration,
+    with the harsh condition's lag, latency and 5 mrad of steering noise, reaches Starting within the time its
+    regulation needs (it had waited for a step with all 8 wheels within 1 mrad: one in 10^6)."""
+    robot = robot_file(tmp_path, "random8", *random_robot(np.random.default_rng(208), 8))
+    controller = Controller(robot, "clarabel-rti")
+    tracker = Tracker(controller, build_reference(load_trajectory("line")))
+    pose = tracker.ref.start_pose()
+    beta = tracker.start_configuration(pose, np.zeros(tracker.n)) + 0.3
+    target = Simulator(tracker.kinematics, robot.bounds, tracker.period, pose, beta, SimOptions(**HARSH, seed=3))
+    states = []
+    while tracker.state is not State.STARTING and target.t < 10.0:
+        cmd, info = tracker.step(target.measure())
+        target.command(cmd)
+        states.append(info.state)
+    assert tracker.state is State.STARTING and tracker.fault is None
+    assert State.NOICR in states  # (parallel wheels admit an ICR: Ready first, then start_configuration_needed)
+    assert target.t <= tracker.noicr.limit  # within its bound: NoICR was not ended by noicr_overdue

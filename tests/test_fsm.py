@@ -103,9 +103,9 @@ def test_not_landed_while_off_target_or_without_icr(tracker):
 
 
 def test_landed_on_the_mean_error_under_steering_noise(tracker):
-    """Measurements 5 mrad apart around the target (noise 5x noicr_tolerance): no single one within it, their mean
-    over NOICR_WINDOW is, and NoICR lands on that mean (it had never landed: a final approach steered on for a
-    minute)."""
+    """Measurements 5 mrad either side of the target (noise 5x noicr_tolerance): no single one within it, their mean
+    over NOICR_WINDOW and over its later half are, and NoICR lands on the later half's (it had never landed: a
+    final approach steered on for a minute)."""
     pose, target = start_pose(tracker), start_beta(tracker)
     tracker.state = State.NOICR
     window = round(NOICR_WINDOW / tracker.period)
@@ -114,10 +114,26 @@ def test_landed_on_the_mean_error_under_steering_noise(tracker):
         assert info.rules == [] and not tracker.landed
     cmd, info = step(tracker, pose, target + 0.005 * (-1) ** (window - 1), t=T + (window - 1) * tracker.period)
     assert tracker.landed and info.state == State.NOICR
-    mean = 0.005 * (-1 if window % 2 else 0) / window  # the odd one out
-    np.testing.assert_allclose(cmd.steer_rate, np.full(tracker.n, mean / tracker.period), atol=1e-12)
+    errors = -0.005 * (-1.0) ** np.arange(window)  # target - measured
+    assert abs(errors.mean()) <= tracker.ctl.noicr_tolerance  # the window's mean, and its later half's:
+    recent = errors[window // 2:].mean()  # where the landing step steers to
+    np.testing.assert_allclose(cmd.steer_rate, np.full(tracker.n, recent / tracker.period), atol=1e-12)
     _, info = step(tracker, pose, target, t=T + window * tracker.period)
     assert info.rules[0] == "landed" and info.state == State.READY
+
+
+def test_not_landed_on_a_mean_through_zero_while_the_wheels_overshoot(tracker):
+    """A wheel that came from 5 mrad on one side and overshot to 5 mrad on the other (lag and latency): the whole
+    window's mean is zero, its later half's is not, and NoICR regulates on."""
+    pose, target = start_pose(tracker), start_beta(tracker)
+    tracker.state = State.NOICR
+    window = round(NOICR_WINDOW / tracker.period)
+    for k in range(2 * (window // 2)):
+        _, info = step(tracker, pose, target + (-0.005 if k < window // 2 else 0.005), t=T + k * tracker.period)
+    assert info.rules == [] and not tracker.landed
+    _, info = step(tracker, pose, target + 0.005, t=T + window * tracker.period)
+    assert abs(np.mean(tracker.noicr.errors)) <= tracker.ctl.noicr_tolerance and not tracker.landed
+    assert info.rules == [] and info.state == State.NOICR
 
 
 def test_noicr_overdue(tracker):

@@ -80,10 +80,12 @@ class OpenLoopPhase:
 # NoICR's landing under steering noise. Every wheel's measured error within noicr_tolerance at one step is the test
 # without noise; a measurement noise well above the tolerance (5 mrad against 1 mrad: the chance that 8 wheels are
 # all within it at once is 10^-6 a step) never passes it, and NoICR steered on for the rest of the run. So NoICR
-# also lands once every wheel's error averaged over NOICR_WINDOW is within the tolerance: the regulation integrates
-# gain x the measured error into the commanded angle, so that mean is the commanded angle's move over the window
-# divided by gain x NOICR_WINDOW, zero mean noise averaged out; a wheel still turning keeps it large.
-NOICR_WINDOW = 0.5  # s
+# also lands once every wheel's error averaged over the last NOICR_WINDOW, and averaged over that window's later
+# half, is within the tolerance: the regulation integrates gain x the measured error into the commanded angle, so a
+# mean is the commanded angle's move over its time divided by gain x that time, zero-mean noise averaged out, and a
+# wheel still turning keeps it large. The later half's own mean keeps a wheel that overshot its target under lag
+# and latency (5 mrad with 0.1 s and 2 periods) from landing where the whole window's mean passes through zero.
+NOICR_WINDOW = 1.0  # s
 # NoICR lasts at most NOICR_PATIENCE times the time its regulation needs to bring the largest error within the
 # tolerance (settle_time), plus NOICR_WINDOW and NOICR_GRACE; beyond that the wheels are not following (a steering
 # drive that does not turn, noise the average cannot beat) and the FSM ends NoICR (fsm: noicr_overdue rules).
@@ -123,7 +125,7 @@ class NoIcrRegulation:
               rate: float = math.inf) -> np.ndarray:
         """The steering rates of a step at time `t` from the `measured` steering: `gain` times the error, or the last
         step's that lands on the target once every wheel is within `tolerance` of it, at this step or on average
-        over the last NOICR_WINDOW (`rate`: the steering bound, for how long NoICR may last)."""
+        over the last NOICR_WINDOW and its later half (`rate`: the steering bound, for how long NoICR may last)."""
         error = self.target - measured
         if self.began is None:
             self.began, self.errors = t, deque(maxlen=max(1, round(NOICR_WINDOW / period)))
@@ -134,10 +136,11 @@ class NoIcrRegulation:
             self.landed = True
             return error / period  # the last step lands exactly on the target configuration
         if len(self.errors) == self.errors.maxlen:
-            mean = np.mean(self.errors, axis=0)
-            if np.max(np.abs(mean)) <= tolerance:
+            window = np.asarray(self.errors)
+            recent = np.mean(window[len(window) // 2:], axis=0)
+            if max(np.max(np.abs(np.mean(window, axis=0))), np.max(np.abs(recent))) <= tolerance:
                 self.landed = True
-                return mean / period  # onto the target as far as the noisy measurements tell
+                return recent / period  # onto the target as far as the noisy measurements tell
         return gain * error
 
     def overdue(self, t: float) -> bool:
