@@ -122,7 +122,7 @@ class ControlConfig(Section):
     rule_hold: Annotated[int, BeforeValidator(integer(*RULE_HOLD))] = 2
     crawl_time: In(Range(0.0, 10.0, "s")) = 0.03
     noicr_gain: In(positive(100.0, "1/s")) = 3.0  # 1/s: proportional gain of NoICR steering regulation
-    noicr_tolerance: In(Range(1e-6, 0.5, "rad")) = 1e-3  # rad: NoICR -> Ready when every wheel is this close to its target (or on average over 0.5 s)
+    noicr_tolerance: In(Range(1e-6, 0.5, "rad")) = 1e-3  # rad: NoICR -> Ready when every wheel is this close to its target (or on average over 1 s)
     icr_tolerance: In(Range(1e-6, 0.5, "rad")) = 0.015  # rad: the wheels admit an ICR when each is this close (mod pi) to
     # the angle its axis has through the least-squares one (a few deviations of steering encoder noise, 2e-3 rad)
     dls_damping: In(Range(1e-6, 1.0, "m/s")) = 0.01  # m/s: damping of the singularity-robust inverse of H (acts below ~this v_1S)
