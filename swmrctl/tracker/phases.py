@@ -88,7 +88,8 @@ class OpenLoopPhase:
 NOICR_WINDOW = 1.0  # s
 # NoICR lasts at most NOICR_PATIENCE times the time its regulation needs to bring the largest error within the
 # tolerance (settle_time), plus NOICR_WINDOW and NOICR_GRACE; beyond that the wheels are not following (a steering
-# drive that does not turn, noise the average cannot beat) and the FSM ends NoICR (fsm: noicr_overdue rules).
+# drive that does not turn, noise the average cannot beat) and the FSM ends NoICR (its rules noicr_overdue and
+# final_approach_overdue).
 NOICR_PATIENCE = 3.0
 NOICR_GRACE = 1.0  # s
 
