@@ -10,6 +10,7 @@ from swmrctl.config import load_robot, load_trajectory
 from swmrctl.controller import Controller
 from swmrctl.interfaces import Measurement, State
 from swmrctl.kinematics import integrate_pose
+from swmrctl.sweep.worker import failure_class
 from swmrctl.tracker import Tracker
 from swmrctl.tracker.fsm import RULES
 from swmrctl.tracker.phases import NOICR_GRACE, NOICR_PATIENCE, NOICR_WINDOW, settle_time
@@ -152,6 +153,7 @@ def test_noicr_overdue(tracker):
     _, info = step(tracker, pose, beta, t=T + limit + tracker.period)
     assert info.rules == ["noicr_overdue"] and info.state == State.STOPPING and not tracker.finished
     assert tracker.fault.startswith("the wheels did not settle on the start configuration within")
+    assert failure_class(f"a fault: {tracker.fault}") == "start configuration not reached"  # a sweep's row
 
 
 # ------------------------------------------------------------------------- Ready

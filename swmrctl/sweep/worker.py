@@ -34,6 +34,7 @@ FAILURE_CLASSES = (
     (r"from the final pose \(more than control\.goal_distance", "final pose off the goal"),
     (r"off the final heading", "final heading off the goal"),
     (r"did not come to rest", "never came to rest"),
+    (r"did not settle on the start configuration", "start configuration not reached"),
     (r"watchdog|stalled|overrun", "watchdog"),
     (r"interrupt", "interrupted"),
 )
