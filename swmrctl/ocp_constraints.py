@@ -17,6 +17,9 @@ from .interfaces import Bounds
 from .model import SwmrModel
 
 
+_SPEED_FLOOR = 1e-6  # m/s: keeps the sign rows' |p_dot_iS| differentiable at rest (far below any margin)
+
+
 @dataclass(frozen=True)
 class RowBlock:
     """One block of rows of the inequality g: the rows of one kind at one stage or node."""
@@ -51,21 +54,25 @@ def reference_joint_speeds(model: SwmrModel, y_ref):
     return ca.sqrt(D**2 + Nv**2 + 1e-12)
 
 
-def sign_margin(model: SwmrModel, epsilon: float, y_ref):
-    """Lower bound on each |p_dot_iS| at a node: epsilon * s / (s + epsilon), s the reference's speed.
+def sign_margin(epsilon: float, speed):
+    """Lower bound on each |p_dot_iS| at a node: epsilon * s / (s + epsilon), s the reference's joint speed there
+    *from then on* (the largest it has at that node's time or later: `nmpc.JointSpeedsAhead`).
 
-    It is ~epsilon wherever the reference moves faster than epsilon, and stays below the
-    reference's own joint speed where the reference slows down to rest at its end, so that the
-    NMPC can follow it down (instead of spinning the base to keep every joint above epsilon)
-    until Stopping takes over; it is positive as long as the reference moves.
+    It is ~epsilon wherever the reference still has to move faster than epsilon, and follows the
+    reference's own joint speed down only where the reference slows down to rest at its end, so that the
+    NMPC can follow it down (instead of spinning the base to keep every joint above epsilon) until
+    Stopping takes over; it is positive as long as the reference moves. s is the planned reference's, not
+    the state trajectory's: Algorithm 1's trajectory slows down to rest wherever the base is ahead of its
+    reference (after Starting, whose hand-over speed a slowly starting reference has not reached yet), and
+    a margin following it let the joints stop in Moving, where the coordinating functions are singular.
     """
-    speed = reference_joint_speeds(model, y_ref)
     return epsilon * speed / (speed + epsilon)
 
 
-def inequalities(model: SwmrModel, bounds: Bounds, X, U, s, Yref, *, bound_margin: float, control_period: float,
+def inequalities(model: SwmrModel, bounds: Bounds, X, U, s, Ahead, *, bound_margin: float, control_period: float,
                  sign_epsilon: float) -> Inequalities:
-    """g of the OCP with states X (NX, N+1), inputs U (NU, N), signs s and references Yref (ny, N+1)."""
+    """g of the OCP with states X (NX, N+1), inputs U (NU, N), signs s and the reference's joint speeds from each
+    node on, Ahead (n, N+1) (`sign_margin`)."""
     m, bd, N = model, bounds, U.shape[1]
     inner = bd.shrunk(bound_margin)
     v_lo, v_hi = inner.drive_velocity
@@ -93,9 +100,13 @@ def inequalities(model: SwmrModel, bounds: Bounds, X, U, s, Yref, *, bound_margi
     for j in range(1, N + 1):  # node 0 is the measured state: nothing to decide there
         chi = X[:, j]
         D, Nv = m.joint_velocity_body(chi)
-        eps = sign_margin(m, sign_epsilon, Yref[:, j])
-        # constraint (8) for the coordinating wheel; |p_dot_iS| > 0 keeps sgn(v_iS) of the others
-        add(ca.vertcat(s[0] * chi[4] - eps[0], Nv[1:] ** 2 + D[1:] ** 2 - eps[1:] ** 2), 0.0, np.inf, "sign", j)
+        eps = sign_margin(sign_epsilon, Ahead[:, j])
+        # constraint (8) for the coordinating wheel; |p_dot_iS| > 0 keeps sgn(v_iS) of the others. Every row is a
+        # speed [m/s], so that its slack costs the same per m/s for every wheel: as |p_dot_iS|^2 - eps^2 [m^2/s^2],
+        # a slack of eps^2 (1e-4) dropped the whole constraint for 0.1 of cost, and the NMPC did so wherever
+        # the state trajectory slowed a joint down (the joints then stopped in Moving).
+        speed = ca.sqrt(Nv[1:] ** 2 + D[1:] ** 2 + _SPEED_FLOOR**2)
+        add(ca.vertcat(s[0] * chi[4] - eps[0], speed - eps[1:]), 0.0, np.inf, "sign", j)
     expression = ca.vertcat(*rows)
     kinds = np.empty(expression.numel(), dtype=object)
     for block in blocks:

@@ -65,11 +65,14 @@ def test_step_preparation_is_algorithm_1_on_the_sampled_reference_and_the_shifte
     signs = np.array([1.0, -1.0, 1.0, -1.0])
     plan = rng.normal(size=ocp.nw)
     fraction = 0.3
-    p, w_ref, w_shift, z0 = (a.copy() for a in nmpc.preparation(chi, *table.node_data(t), signs, plan, fraction))
+    ahead = rng.uniform(0.0, 0.1, size=(N + 1, ocp.n))
+    p, w_ref, w_shift, z0 = (a.copy() for a in nmpc.preparation(chi, *table.node_data(t), signs, ahead.ravel(), plan,
+                                                                 fraction))
 
     z, z_dot, z_ddot = table.sample(t)
     X, U, Y = (np.asarray(a).ravel("F") for a in controller.state_trajectory(chi, z.T, z_dot.T, z_ddot.T, signs))
-    np.testing.assert_allclose(p, np.concatenate([chi, Y, U, signs]), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(p, np.concatenate([chi, Y, U, signs, ahead.ravel()]), rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(p[ocp.ahead_index], ahead)  # the sign margins' speeds, node by node
     # the tracker reads every node's reference v_1S from p (does the state trajectory turn back?)
     np.testing.assert_array_equal(p[ocp.v1_ref_index], Y.reshape(N + 1, ocp.ny)[:, ocp.n + 3])
     np.testing.assert_allclose(w_ref, np.concatenate([X, U]), rtol=0, atol=1e-9)

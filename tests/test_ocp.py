@@ -24,9 +24,11 @@ def test_index_tables_name_the_symbols(ocp):
     assert [str(ocp.p[int(i)]) for i in ocp.y_ref_index[2]] == [f"y_ref_{2 * ocp.ny + k}" for k in range(ocp.ny)]
     assert [str(ocp.p[int(i)]) for i in ocp.u_ref_index[0]] == [f"u_ref_{k}" for k in range(NU)]
     assert [str(ocp.p[int(i)]) for i in ocp.sign_index] == [f"s_{k}" for k in range(n)]
+    assert [str(ocp.p[int(i)]) for i in ocp.ahead_index[2]] == [f"ahead_{2 * n + k}" for k in range(n)]
     covered = np.concatenate([ocp.state_index.ravel(), ocp.input_index.ravel()])
     assert sorted(covered) == list(range(ocp.nw))
-    covered = np.concatenate([ocp.chi_k_index, ocp.y_ref_index.ravel(), ocp.u_ref_index.ravel(), ocp.sign_index])
+    covered = np.concatenate([ocp.chi_k_index, ocp.y_ref_index.ravel(), ocp.u_ref_index.ravel(), ocp.sign_index,
+                              ocp.ahead_index.ravel()])
     assert sorted(covered) == list(range(ocp.np_))
 
 

@@ -70,8 +70,12 @@ def stop_decision(tr, step: Step) -> StopDecision | None:
         tau, rate, caught_up = clock, 1.0, tr.caught_up
         if tr.catch_up is not None:  # a base behind near the end: the reference followed from where it is
             tau, rate, caught_up = tr.catch_up.clock(clock, meas.pose, caught_up)
-        x, coefficients, rates = tr.ref.node_data(tau + rate * tr.node_times)
-        step.prepared = tr.c.nmpc.prepare_step(step.chi, x, coefficients, rates * rate if rate != 1.0 else rates)
+        times = tau + rate * tr.node_times
+        x, coefficients, rates = tr.ref.node_data(times)
+        ahead = tr.speeds_ahead.at(times)
+        if rate != 1.0:
+            rates, ahead = rates * rate, ahead * rate
+        step.prepared = tr.c.nmpc.prepare_step(step.chi, x, coefficients, rates, ahead)
         twist = tr.estimate.twist(meas.beta[0])
         step.stop, rest_error = tr.planner.decide(tau, meas.pose, twist, step.prepared.turns_back, tr.rest_error,
                                                   clock=clock)

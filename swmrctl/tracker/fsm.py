@@ -192,6 +192,7 @@ def _activate_nmpc(tr, step: Step) -> None:
     signs[0] = np.sign(tr.estimate.v)
     tr.c.nmpc.activate(signs)
     tr.moving_state.activate(tr.held_beta)
+    tr.join_reference(step)
 
 
 def _rolling_signs_from_rest(tr, beta: np.ndarray) -> np.ndarray:

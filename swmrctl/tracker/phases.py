@@ -54,6 +54,10 @@ class OpenLoopPhase:
         if t_start is not None:
             self.t_start = t_start
 
+    def advance_reference(self, by: float) -> None:
+        """The reference's clock moved on by `by` seconds (Tracker.join_reference)."""
+        self.t_start -= by
+
     def hold(self, beta: np.ndarray) -> None:
         """The steering held from here (a copy of `beta`)."""
         self.held_beta = beta.copy()
