@@ -5,7 +5,7 @@ acados wants the OCP stage by stage: x_{j+1} = F(x_j, u_j), a nonlinear least-sq
 stage 0..N-1 and one for the terminal node. These are cut out of the OCP's own expressions
 (`StageForms`): each row of its residual and of its inequalities is assigned to the one node it
 depends on and rewritten in that node's variables and the stage's parameters
-p_j = (y_ref_j, u_ref_j, s, ahead_j, first); F is read off its dynamics rows chi_{j+1} - F(chi_j, u_j).
+p_j = (y_ref_j, u_ref_j, s, ref_speed_j, first); F is read off its dynamics rows chi_{j+1} - F(chi_j, u_j).
 The first stage bounds what is commanded in the current control period with other expressions
 than the later stages, so acados' stage expression switches on the parameter `first`. Before use,
 the cut is checked against the OCP's own functions at a random point.
@@ -76,7 +76,7 @@ class StageForms:
 
     x: ca.SX
     u: ca.SX
-    p: ca.SX  # stage parameters (y_ref_j, u_ref_j, s, ahead_j, first)
+    p: ca.SX  # stage parameters (y_ref_j, u_ref_j, s, ref_speed_j, first)
     dynamics: ca.SX  # F(x, u)
     cost: ca.SX  # residual rows of stages 0..N-1
     cost_terminal: ca.SX
@@ -101,7 +101,7 @@ class _Cut:
         # The OCP's own index tables of w and p.
         self.ix, self.iu = ocp.state_index, ocp.input_index
         self.i_yref, self.i_uref, self.i_s = ocp.y_ref_index, ocp.u_ref_index, ocp.sign_index
-        self.i_ahead = ocp.ahead_index
+        self.i_ref_speed = ocp.ref_speed_index
         self.node_of = np.full(ocp.nw, -1)
         for j in range(N + 1):
             self.node_of[self.ix[j]] = j
@@ -112,9 +112,9 @@ class _Cut:
         self.yref = ca.SX.sym("y_ref", ny)
         self.uref = ca.SX.sym("u_ref", NU)
         self.s = ca.SX.sym("s", n)
-        self.ahead = ca.SX.sym("ahead", n)
+        self.ref_speed = ca.SX.sym("ref_speed", n)
         self.first = ca.SX.sym("first")
-        self.p = ca.vertcat(self.yref, self.uref, self.s, self.ahead, self.first)
+        self.p = ca.vertcat(self.yref, self.uref, self.s, self.ref_speed, self.first)
 
     def stage_parameters(self, p: np.ndarray) -> np.ndarray:
         """(N+1, np) acados stage parameters from the OCP's p."""
@@ -125,7 +125,7 @@ class _Cut:
         out[:N, ny:ny + NU] = p[self.i_uref]
         n = self.s.numel()
         out[:, ny + NU:ny + NU + n] = p[self.i_s]
-        out[:, ny + NU + n:-1] = p[self.i_ahead]
+        out[:, ny + NU + n:-1] = p[self.i_ref_speed]
         out[0, -1] = 1.0
         return out
 
@@ -161,8 +161,8 @@ class _Cut:
                 p[i] = self.uref[k]
         for k, i in enumerate(self.i_s):
             p[i] = self.s[k]
-        for k, i in enumerate(self.i_ahead[j]):
-            p[i] = self.ahead[k]
+        for k, i in enumerate(self.i_ref_speed[j]):
+            p[i] = self.ref_speed[k]
         return ca.substitute([expr], [ocp.w, ocp.p], [ca.vertcat(*w), ca.vertcat(*p)])[0]
 
 

@@ -24,11 +24,10 @@ from .model import NU, NX
 from .ocp import OCP
 
 
-class JointSpeedsAhead:
-    """Every wheel's joint speed |p_dot_iS| in the reference from a time on: the largest it has at that time or
-    later (0 once the reference has ended), tabulated once per run on the reference table's grid. The sign
-    constraints' margins follow it (ocp_constraints.sign_margin): about epsilon wherever the reference has yet
-    to move faster than epsilon, down with the reference's own speed where it comes to rest at its end."""
+class ReferenceJointSpeeds:
+    """Every wheel's joint speed |p_dot_iS| in the planned reference (0 once it has ended), tabulated once per run on
+    the reference table's grid: the sign constraints' margins follow it (ocp_constraints.sign_margin), and Moving
+    joins a reference that starts slower than the base where it is fast enough (time_reaching)."""
 
     def __init__(self, table, kinematics):
         """table: the run's reference_table.TabulatedReference; kinematics: the robot's WheelKinematics."""
@@ -39,9 +38,9 @@ class JointSpeedsAhead:
         twist = np.stack([c * z_dot[:, 0] + s * z_dot[:, 1], -s * z_dot[:, 0] + c * z_dot[:, 1], z_dot[:, 2]])
         speeds = np.hypot(twist[0][:, None] - twist[2][:, None] * kinematics.a[None, :],
                           twist[1][:, None] + twist[2][:, None] * kinematics.b[None, :])
-        self._ahead = np.maximum.accumulate(speeds[::-1], axis=0)[::-1].astype(np.float32)  # (times, n)
-        self._fastest = speeds.max(axis=1).astype(np.float32)  # (times,) the fastest joint's speed
-        self._slowest = speeds.min(axis=1).astype(np.float32)  # (times,) the slowest joint's speed
+        self._speeds = speeds.astype(np.float32)  # (times, n)
+        self._fastest = self._speeds.max(axis=1)  # (times,) the fastest joint's speed
+        self._slowest = self._speeds.min(axis=1)  # (times,) the slowest joint's speed
         self._last = len(t) - 1
 
     def time_reaching(self, speed: float, epsilon: float, since: float) -> float:
@@ -54,11 +53,11 @@ class JointSpeedsAhead:
         return since if not ends.size or ends[0] == 0 else max(since, (k0 + int(ends[0])) * self.h)
 
     def at(self, times: np.ndarray) -> np.ndarray:
-        """(len(times), n) the joint speeds from each time on, linear between grid points; 0 from the end on."""
+        """(len(times), n) the joint speeds at the times, linear between grid points; 0 from the end on."""
         u = np.minimum(np.maximum(times, 0.0), self.duration) / self.h
         k = np.minimum(u.astype(np.int64), self._last - 1)
         f = (u - k)[:, None]
-        out = self._ahead[k] * (1.0 - f) + self._ahead[k + 1] * f
+        out = self._speeds[k] * (1.0 - f) + self._speeds[k + 1] * f
         out[times >= self.duration] = 0.0
         return out
 
@@ -125,14 +124,14 @@ class Nmpc:
         return states[:, :3].copy(), self._plan_age
 
     def prepare_step(
-        self, chi_k: np.ndarray, x: np.ndarray, coefficients: np.ndarray, rate: np.ndarray, ahead: np.ndarray
+        self, chi_k: np.ndarray, x: np.ndarray, coefficients: np.ndarray, rate: np.ndarray, ref_speeds: np.ndarray
     ) -> PreparedStep:
-        """x, coefficients, rate: the reference at the N+1 nodes (TabulatedReference.node_data); ahead (N+1, n):
-        its joint speeds from each node on (JointSpeedsAhead.at)."""
+        """x, coefficients, rate: the reference at the N+1 nodes (TabulatedReference.node_data); ref_speeds (N+1, n):
+        its joint speeds there (ReferenceJointSpeeds.at)."""
         t0 = time.perf_counter()
         plan = self._plan
         p, w_ref, w_shift, z_0 = self.preparation(
-            chi_k, x, coefficients, rate, self.signs, ahead.ravel(),
+            chi_k, x, coefficients, rate, self.signs, ref_speeds.ravel(),
             self._no_plan if plan is None else plan, self._plan_age / self.ocp.settings.dt,
         )
         guess = w_ref if plan is None else w_shift

@@ -2,8 +2,8 @@
 
 Every solver backend reads this object; none re-derives the model, the costs or the constraints.
 The NLP in multiple-shooting form, with decision vector w = (chi_0..chi_N, u_0..u_{N-1}) and
-parameters p = (chi_k, y_ref_0..y_ref_N, u_ref_0..u_ref_{N-1}, s_1..s_n, ahead_0..ahead_N), ahead_j the
-reference's joint speeds from node j on (each wheel's largest at node j's time or later; the sign margins'):
+parameters p = (chi_k, y_ref_0..y_ref_N, u_ref_0..u_ref_{N-1}, s_1..s_n, ref_speed_0..ref_speed_N), ref_speed_j
+the planned reference's joint speeds at node j (the sign margins'):
 
     min  ||R(w, p)||^2 + rho * sum(sigma)
     s.t. h(w, p) = 0                                  initial state and dynamics chi_{j+1} = F(chi_j, u_j)
@@ -55,7 +55,7 @@ class OCP:
 
     - in w: `state_index` (N+1, NX), chi_j = w[state_index[j]]; `input_index` (N, NU), u_j = w[input_index[j]];
     - in p: `chi_k_index` (NX); `y_ref_index` (N+1, ny); `u_ref_index` (N, NU); `sign_index` (n), the s_i;
-      `ahead_index` (N+1, n): each node's reference joint speeds from then on (the sign margins',
+      `ref_speed_index` (N+1, n): each node's reference joint speeds (the sign margins',
       ocp_constraints.sign_margin); `v1_ref_index` (N+1): each node's reference v_1S, y_ref_index[:, n + 3];
     - in h: `equality_index` (N+1, NX): block 0 is chi_0 - chi_k, block j + 1 is chi_{j+1} - F(chi_j, u_j);
     - in g: `inequality_blocks`, one RowBlock per kind and stage or node (`rows_of(kind, node)`), and
@@ -83,7 +83,7 @@ class OCP:
     y_ref_index: np.ndarray
     u_ref_index: np.ndarray
     sign_index: np.ndarray
-    ahead_index: np.ndarray
+    ref_speed_index: np.ndarray
     v1_ref_index: np.ndarray
     residual: ca.SX
     equality: ca.SX
@@ -113,10 +113,10 @@ class OCP:
         Yref = ca.SX.sym("y_ref", ny, N + 1)
         Uref = ca.SX.sym("u_ref", NU, N)
         s = ca.SX.sym("s", n)
-        Ahead = ca.SX.sym("ahead", n, N + 1)
-        # w = (vec X, vec U), p = (chi_k, vec Y_ref, vec U_ref, s, vec Ahead); vec stacks the columns (one node each).
+        RefSpeed = ca.SX.sym("ref_speed", n, N + 1)
+        # w = (vec X, vec U), p = (chi_k, vec Y_ref, vec U_ref, s, vec RefSpeed); vec stacks the columns (one node each).
         self.w = ca.vertcat(ca.vec(X), ca.vec(U))
-        self.p = ca.vertcat(x0, ca.vec(Yref), ca.vec(Uref), s, ca.vec(Ahead))
+        self.p = ca.vertcat(x0, ca.vec(Yref), ca.vec(Uref), s, ca.vec(RefSpeed))
         self.nw, self.np_ = self.w.numel(), self.p.numel()
         self.state_index = np.arange(NX * (N + 1)).reshape(N + 1, NX)
         self.input_index = NX * (N + 1) + np.arange(NU * N).reshape(N, NU)
@@ -124,7 +124,7 @@ class OCP:
         self.y_ref_index = NX + np.arange(ny * (N + 1)).reshape(N + 1, ny)
         self.u_ref_index = NX + ny * (N + 1) + np.arange(NU * N).reshape(N, NU)
         self.sign_index = NX + ny * (N + 1) + NU * N + np.arange(n)
-        self.ahead_index = self.sign_index[-1] + 1 + np.arange(n * (N + 1)).reshape(N + 1, n)
+        self.ref_speed_index = self.sign_index[-1] + 1 + np.arange(n * (N + 1)).reshape(N + 1, n)
         self.v1_ref_index = self.y_ref_index[:, n + 3]
 
         sqrt_wy = ca.DM(np.sqrt(np.asarray(st.w_state, dtype=float)))
@@ -140,7 +140,7 @@ class OCP:
         self.equality = ca.vertcat(*equality)
         self.equality_index = np.arange(NX * (N + 1)).reshape(N + 1, NX)
 
-        g = inequalities(m, bounds, X, U, s, Ahead, bound_margin=st.bound_margin, control_period=st.control_period,
+        g = inequalities(m, bounds, X, U, s, RefSpeed, bound_margin=st.bound_margin, control_period=st.control_period,
                          sign_epsilon=st.sign_epsilon)
         self.inequality, self.inequality_blocks, self.inequality_kinds = g.expression, g.blocks, g.kinds
         self.ng = self.inequality.numel()
@@ -156,17 +156,17 @@ class OCP:
         return block.rows
 
     # ------------------------------------------------------------------ packing
-    def pack_parameters(self, chi_k, y_ref, u_ref, signs, ahead=None) -> np.ndarray:
-        """y_ref: (N+1, n+5), u_ref: (N, 3), ahead: (N+1, n) -> p. Without `ahead`, y_ref's own joint speeds (a
-        reference that slows down from every node on)."""
+    def pack_parameters(self, chi_k, y_ref, u_ref, signs, ref_speeds=None) -> np.ndarray:
+        """y_ref: (N+1, n+5), u_ref: (N, 3), ref_speeds: (N+1, n) -> p. Without `ref_speeds`, y_ref's own joint
+        speeds."""
         p = np.empty(self.np_)
         p[self.chi_k_index] = chi_k
         p[self.y_ref_index] = y_ref
         p[self.u_ref_index] = u_ref
         p[self.sign_index] = signs
-        if ahead is None:
-            ahead = np.asarray(self._reference_speeds(np.asarray(y_ref, float).T)).T
-        p[self.ahead_index] = ahead
+        if ref_speeds is None:
+            ref_speeds = np.asarray(self._reference_speeds(np.asarray(y_ref, float).T)).T
+        p[self.ref_speed_index] = ref_speeds
         return p
 
     def pack(self, states: np.ndarray, inputs: np.ndarray) -> np.ndarray:

@@ -82,12 +82,12 @@ def hermite_pose(x, coefficients, rate):
 def step_preparation_function(stg: ca.Function, horizon: int, n_wheels: int) -> ca.Function:
     """Everything the NMPC does before the backend runs (the timings' phase stg), as one function (one compiled call).
 
-    (chi_k[6], x[N+1], coefficients[18 (N+1)], rate[N+1], s[n], ahead[n (N+1)], w_prev[nw], fraction)
+    (chi_k[6], x[N+1], coefficients[18 (N+1)], rate[N+1], s[n], ref_speed[n (N+1)], w_prev[nw], fraction)
         -> (p, w_ref, w_shift, z_0)
 
     It evaluates the tabulated reference at the N+1 nodes (`hermite_pose`), runs Algorithm 1 (`stg`),
-    packs the OCP parameters p = (chi_k, y_ref, u_ref, s, ahead) (ahead: the reference's joint speeds from
-    each node on, node after node: nmpc.JointSpeedsAhead), and gives two linearisation points: the
+    packs the OCP parameters p = (chi_k, y_ref, u_ref, s, ref_speed) (ref_speed: the reference's joint speeds
+    at the nodes, node after node: nmpc.ReferenceJointSpeeds), and gives two linearisation points: the
     state trajectory itself (w_ref, when there is no previous plan) and the previous plan w_prev
     moved forward by `fraction` of a node interval (w_shift: linear interpolation between nodes, the
     last state extrapolated, the last input held, node 0 set to chi_k). z_0 is the reference pose now.
@@ -98,7 +98,7 @@ def step_preparation_function(stg: ca.Function, horizon: int, n_wheels: int) -> 
     coefficients = ca.SX.sym("coefficients", 18 * (N + 1))
     rate = ca.SX.sym("rate", N + 1)
     s = ca.SX.sym("s", n_wheels)
-    ahead = ca.SX.sym("ahead", n_wheels * (N + 1))
+    ref_speed = ca.SX.sym("ref_speed", n_wheels * (N + 1))
     nw = NX * (N + 1) + NU * N
     w_prev = ca.SX.sym("w_prev", nw)
     fraction = ca.SX.sym("fraction")
@@ -106,7 +106,7 @@ def step_preparation_function(stg: ca.Function, horizon: int, n_wheels: int) -> 
     poses = [hermite_pose(x[j], coefficients[18 * j:18 * (j + 1)], rate[j]) for j in range(N + 1)]
     Z, Zd, Zdd = (ca.horzcat(*[pose[i] for pose in poses]) for i in range(3))
     X_ref, U_ref, Y_ref = stg(chi_k, Z, Zd, Zdd, s)
-    p = ca.vertcat(chi_k, ca.vec(Y_ref), ca.vec(U_ref), s, ahead)
+    p = ca.vertcat(chi_k, ca.vec(Y_ref), ca.vec(U_ref), s, ref_speed)
     w_ref = ca.vertcat(ca.vec(X_ref), ca.vec(U_ref))
 
     X = ca.reshape(w_prev[:NX * (N + 1)], NX, N + 1)
@@ -117,8 +117,8 @@ def step_preparation_function(stg: ca.Function, horizon: int, n_wheels: int) -> 
     w_shift = ca.vertcat(*states, *inputs)
     return ca.Function(
         "step_preparation",
-        [chi_k, x, coefficients, rate, s, ahead, w_prev, fraction],
+        [chi_k, x, coefficients, rate, s, ref_speed, w_prev, fraction],
         [p, w_ref, w_shift, Z[:, 0]],
-        ["chi_k", "x", "coefficients", "rate", "s", "ahead", "w_prev", "fraction"],
+        ["chi_k", "x", "coefficients", "rate", "s", "ref_speed", "w_prev", "fraction"],
         ["p", "w_ref", "w_shift", "z_0"],
     )

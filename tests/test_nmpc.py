@@ -65,14 +65,14 @@ def test_step_preparation_is_algorithm_1_on_the_sampled_reference_and_the_shifte
     signs = np.array([1.0, -1.0, 1.0, -1.0])
     plan = rng.normal(size=ocp.nw)
     fraction = 0.3
-    ahead = rng.uniform(0.0, 0.1, size=(N + 1, ocp.n))
-    p, w_ref, w_shift, z0 = (a.copy() for a in nmpc.preparation(chi, *table.node_data(t), signs, ahead.ravel(), plan,
+    speeds = rng.uniform(0.0, 0.1, size=(N + 1, ocp.n))
+    p, w_ref, w_shift, z0 = (a.copy() for a in nmpc.preparation(chi, *table.node_data(t), signs, speeds.ravel(), plan,
                                                                  fraction))
 
     z, z_dot, z_ddot = table.sample(t)
     X, U, Y = (np.asarray(a).ravel("F") for a in controller.state_trajectory(chi, z.T, z_dot.T, z_ddot.T, signs))
-    np.testing.assert_allclose(p, np.concatenate([chi, Y, U, signs, ahead.ravel()]), rtol=0, atol=1e-9)
-    np.testing.assert_array_equal(p[ocp.ahead_index], ahead)  # the sign margins' speeds, node by node
+    np.testing.assert_allclose(p, np.concatenate([chi, Y, U, signs, speeds.ravel()]), rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(p[ocp.ref_speed_index], speeds)  # the sign margins' speeds, node by node
     # the tracker reads every node's reference v_1S from p (does the state trajectory turn back?)
     np.testing.assert_array_equal(p[ocp.v1_ref_index], Y.reshape(N + 1, ocp.ny)[:, ocp.n + 3])
     np.testing.assert_allclose(w_ref, np.concatenate([X, U]), rtol=0, atol=1e-9)
@@ -85,3 +85,31 @@ def test_step_preparation_is_algorithm_1_on_the_sampled_reference_and_the_shifte
     x[0] = chi
     u[:-1] += fraction * (inputs[1:] - inputs[:-1])
     np.testing.assert_allclose(w_shift, ocp.pack(x, u), rtol=0, atol=1e-12)
+
+
+def test_reference_joint_speeds_and_where_moving_joins_a_slowly_starting_reference():
+    """ReferenceJointSpeeds: each wheel's joint speed in the reference (the sign margins'), 0 once it has ended;
+    time_reaching: the first time the fastest joint reaches a speed or every joint epsilon."""
+    from swmrctl.kinematics import WheelKinematics
+    from swmrctl.nmpc import ReferenceJointSpeeds
+    from swmrctl.reference_table import TabulatedReference
+    from swmrctl.scenario import build_scenario
+
+    scenario = build_scenario("mpo700", "slalom", "clarabel-rti")
+    table = TabulatedReference(scenario.reference)
+    kinematics = WheelKinematics(scenario.robot.positions, scenario.robot.caster_offset)
+    table_speeds = ReferenceJointSpeeds(table, kinematics)
+    t = np.linspace(0.0, table.duration, 2001)
+    z, z_dot, _ = table.sample(t)
+    speeds = np.array([kinematics.joint_speeds(np.array([np.cos(th) * zd[0] + np.sin(th) * zd[1],
+                                                         -np.sin(th) * zd[0] + np.cos(th) * zd[1], zd[2]]))
+                       for th, zd in zip(z[:, 2], z_dot)])
+    np.testing.assert_allclose(table_speeds.at(t)[:-1], speeds[:-1], atol=1e-4)  # linear between 10 ms grid points
+    assert np.all(table_speeds.at(np.array([table.duration + 1.0])) == 0.0)
+    eps = scenario.robot.nmpc.sign_epsilon
+    since = 0.1
+    reached = table_speeds.time_reaching(1.0, eps, since)  # the fastest joint never reaches 1 m/s: every joint eps
+    grid = t[t >= since]
+    first = grid[np.argmax(np.all(speeds[t >= since] >= eps, axis=1))]
+    assert abs(reached - first) <= 0.02 and reached > since
+    assert table_speeds.time_reaching(0.0, eps, since) == since  # already as fast as the base: no jump

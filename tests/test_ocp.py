@@ -24,11 +24,11 @@ def test_index_tables_name_the_symbols(ocp):
     assert [str(ocp.p[int(i)]) for i in ocp.y_ref_index[2]] == [f"y_ref_{2 * ocp.ny + k}" for k in range(ocp.ny)]
     assert [str(ocp.p[int(i)]) for i in ocp.u_ref_index[0]] == [f"u_ref_{k}" for k in range(NU)]
     assert [str(ocp.p[int(i)]) for i in ocp.sign_index] == [f"s_{k}" for k in range(n)]
-    assert [str(ocp.p[int(i)]) for i in ocp.ahead_index[2]] == [f"ahead_{2 * n + k}" for k in range(n)]
+    assert [str(ocp.p[int(i)]) for i in ocp.ref_speed_index[2]] == [f"ref_speed_{2 * n + k}" for k in range(n)]
     covered = np.concatenate([ocp.state_index.ravel(), ocp.input_index.ravel()])
     assert sorted(covered) == list(range(ocp.nw))
     covered = np.concatenate([ocp.chi_k_index, ocp.y_ref_index.ravel(), ocp.u_ref_index.ravel(), ocp.sign_index,
-                              ocp.ahead_index.ravel()])
+                              ocp.ref_speed_index.ravel()])
     assert sorted(covered) == list(range(ocp.np_))
 
 
@@ -70,3 +70,25 @@ def test_commanded_rows_are_stage_0_with_the_hard_limits(ocp):
     assert np.all(ocp.ubg[expected] < ocp.commanded_hi)  # g's own bounds are the shrunk ones
     np.testing.assert_array_equal(ocp.lbw[ocp.input_index[:, 0]], bounds.drive_acceleration[0])
     assert np.all(np.isinf(ocp.lbw[ocp.input_index[:, 1]]))  # a_omega is not boxed
+
+
+def test_sign_rows_are_speeds_with_margins_from_the_planned_reference(ocp):
+    """Constraint (8)'s rows are |p_dot_iS| - margin in m/s for every wheel (as squared speeds, m^2/s^2, a slack of
+    eps^2 = 1e-4 dropped a whole row for 0.1 of cost, and the NMPC let the joints stop: docs/campaign.md, class A);
+    the margin, eps s / (s + eps), takes s from the planned reference's joint speeds (p's `ref_speed`), not from
+    Algorithm 1's trajectory, which slows down to rest where the base is ahead of its reference."""
+    eps = ocp.settings.sign_epsilon
+    g = ocp.functions()["inequality"]
+    states = np.zeros((ocp.N + 1, NX))
+    states[:, 4] = 0.004  # v_1S: every joint of tri3 at 4 mm/s (a translation along beta_1 = 0)
+    w = ocp.pack(states, np.zeros((ocp.N, NU)))
+    y_ref = np.zeros((ocp.N + 1, ocp.ny))  # Algorithm 1's trajectory at rest
+    cruise = np.full((ocp.N + 1, ocp.n), 0.05)  # the reference's joints at 5 cm/s
+    rows = ocp.rows_of("sign", 2)
+    margin = eps * 0.05 / (0.05 + eps)
+    values = np.asarray(g(w, ocp.pack_parameters(np.zeros(NX), y_ref, np.zeros((ocp.N, NU)), np.ones(ocp.n),
+                                                 cruise))).ravel()[rows]
+    np.testing.assert_allclose(values, 0.004 - margin, atol=1e-9)
+    # without `ref_speeds`, y_ref's own joint speeds: a reference at rest, margin 0
+    values = np.asarray(g(w, ocp.pack_parameters(np.zeros(NX), y_ref, np.zeros((ocp.N, NU)), np.ones(ocp.n))))
+    np.testing.assert_allclose(values.ravel()[rows], 0.004, atol=1e-6)

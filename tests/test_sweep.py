@@ -245,9 +245,6 @@ def test_small_campaign_no_crash_and_every_failure_named(campaign):
         assert r["ok"] == "True" or (r["reasons"] and r["failure_class"]), r
 
 
-@pytest.mark.xfail(strict=True, reason="the campaign's classes `clamped command at the end of a feasible reference` and "
-                   "`steering flips on feasible waypoints/samples/lemniscate references` (docs/campaign.md): the "
-                   "tracker's to fix; strict, so that this test fails once they are fixed and the mark must go")
 def test_small_campaign_no_violation_no_flip(campaign):
     """No command of the campaign beyond the wheel limits, no steering flip."""
     problems = [(r["robot"], r["trajectory"], r["condition"], r["reasons"], r["command"])

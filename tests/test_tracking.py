@@ -295,3 +295,26 @@ def test_a_stop_at_speed_keeps_the_drive_acceleration_bound(tmp_path):
     assert summary["bounds"]["violations"] == 0
     assert summary["bounds"]["drive_acceleration_max_abs"] <= summary["limits"]["drive_acceleration"][1]
     assert summary["final"]["e_p"] < 0.01 and summary["final"]["e_theta"] < 0.02
+
+
+def test_a_reference_that_starts_slower_than_starting_hands_over_is_joined_without_a_singularity(tmp_path):
+    """A smooth profile with a long ramp (a random reference of the campaign, docs/campaign.md classes A and A2) moves
+    its joints at 0.1-0.3 sign_epsilon when Starting hands over at start_speed: the base was ahead and faster,
+    Algorithm 1 slowed it towards rest and the sign margins, which followed Algorithm 1's trajectory, let a joint
+    stop in Moving (1e-4 m/s): 28 rad/s of steering asked, a fault, exit 1. Now Moving joins the reference where
+    every joint moves at epsilon, and the sign constraints keep the joints there."""
+    path = write_yaml(tmp_path, "slow-start.yaml", {
+        "name": "slow-start", "path": {"type": "lemniscate", "center": [0.0, 0.0], "size": 0.4703, "loops": 1.0},
+        "orientation": {"mode": "rate", "rate": -0.082278},
+        "timing": {"duration": 24.648, "profile": "smooth", "ramp": 5.811}})
+    scenario, log, summary = run_in_sim("mpo700", str(path))
+    assert summary["result"] == {"ok": True, "reasons": [], "completed": True}
+    assert summary["bounds"]["violations"] == 0 and summary["singularity"]["steering_flips"] == 0
+    assert summary["slack_steps"] == 0  # no sign constraint (nor bound) needed its slack
+    events = [e["event"] for e in summary["events"]]
+    assert any(e.startswith("the reference starts slower than the base: its clock moved on by") for e in events)
+    epsilon = scenario.robot.nmpc.sign_epsilon
+    moving = [row for row in log.rows if row.info.state == State.MOVING]
+    for row in moving:  # every joint well above rest in Moving, but where the reference comes to rest at its end
+        if row.t < moving[-1].t - 2.0:
+            assert np.min(np.abs(row.info.joint_speed)) >= 0.5 * epsilon, row.t

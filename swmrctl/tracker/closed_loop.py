@@ -72,10 +72,10 @@ def stop_decision(tr, step: Step) -> StopDecision | None:
             tau, rate, caught_up = tr.catch_up.clock(clock, meas.pose, caught_up)
         times = tau + rate * tr.node_times
         x, coefficients, rates = tr.ref.node_data(times)
-        ahead = tr.speeds_ahead.at(times)
+        speeds = tr.ref_joint_speeds.at(times)
         if rate != 1.0:
-            rates, ahead = rates * rate, ahead * rate
-        step.prepared = tr.c.nmpc.prepare_step(step.chi, x, coefficients, rates, ahead)
+            rates, speeds = rates * rate, speeds * rate
+        step.prepared = tr.c.nmpc.prepare_step(step.chi, x, coefficients, rates, speeds)
         twist = tr.estimate.twist(meas.beta[0])
         step.stop, rest_error = tr.planner.decide(tau, meas.pose, twist, step.prepared.turns_back, tr.rest_error,
                                                   clock=clock)

@@ -26,7 +26,7 @@ from ..baselines.dfl import StateTrajectoryLaw
 from ..baselines.kinematic import TwistFollower
 from ..controller import Controller
 from ..interfaces import Measurement, State, WheelCommand
-from ..nmpc import JointSpeedsAhead
+from ..nmpc import ReferenceJointSpeeds
 from ..reference_table import TabulatedReference
 from ..trajectory import Reference
 from . import closed_loop, final_approach, fsm, open_loop
@@ -66,7 +66,7 @@ class Tracker:
         self.c = controller
         self.robot = controller.robot
         self.ref = TabulatedReference(reference)  # sampled at the N+1 nodes every period: keep it cheap
-        self.speeds_ahead = JointSpeedsAhead(self.ref, controller.kinematics)  # the sign constraints' margins
+        self.ref_joint_speeds = ReferenceJointSpeeds(self.ref, controller.kinematics)  # the sign constraints' margins
         self.kinematics = controller.kinematics
         self.n = controller.kinematics.n
         self.period = controller.period
@@ -165,14 +165,14 @@ class Tracker:
     def join_reference(self, step: fsm.Step) -> None:
         """Starting -> Moving: where the reference starts slower than Starting hands over (every joint at start_speed),
         its clock moves on to the first time its fastest joint moves as fast as the base's, or every joint at the sign
-        constraints' epsilon, whichever comes first (JointSpeedsAhead.time_reaching). Otherwise the base is ahead of
+        constraints' epsilon, whichever comes first (ReferenceJointSpeeds.time_reaching). Otherwise the base is ahead of
         a reference slower than epsilon: Algorithm 1 slows it down towards rest, which the sign constraints forbid in
         Moving, and the joints came to rest where the coordinating functions are singular (steering and drive
         commands of many times the limits, flips). The reference's start slower than epsilon is Starting's to drive,
         as the reference check counts it (feasibility.near_singular)."""
         clock = self.reference_time(step.meas.t)
         fastest = self.kinematics.fastest_joint_speed(self.estimate.twist(self.held_beta[0]))
-        later = self.speeds_ahead.time_reaching(fastest, self.robot.nmpc.sign_epsilon, clock) - clock
+        later = self.ref_joint_speeds.time_reaching(fastest, self.robot.nmpc.sign_epsilon, clock) - clock
         if later > 0.0:
             self.phase.advance_reference(later)
             step.events.append(f"the reference starts slower than the base: its clock moved on by {later:.2f} s")
