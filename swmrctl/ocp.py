@@ -114,7 +114,8 @@ class OCP:
         Uref = ca.SX.sym("u_ref", NU, N)
         s = ca.SX.sym("s", n)
         RefSpeed = ca.SX.sym("ref_speed", n, N + 1)
-        # w = (vec X, vec U), p = (chi_k, vec Y_ref, vec U_ref, s, vec RefSpeed); vec stacks the columns (one node each).
+        # w = (vec X, vec U), p = (chi_k, vec Y_ref, vec U_ref, s, vec RefSpeed); vec stacks the columns (one node
+        # each).
         self.w = ca.vertcat(ca.vec(X), ca.vec(U))
         self.p = ca.vertcat(x0, ca.vec(Yref), ca.vec(Uref), s, ca.vec(RefSpeed))
         self.nw, self.np_ = self.w.numel(), self.p.numel()
@@ -140,8 +141,8 @@ class OCP:
         self.equality = ca.vertcat(*equality)
         self.equality_index = np.arange(NX * (N + 1)).reshape(N + 1, NX)
 
-        g = inequalities(m, bounds, X, U, s, RefSpeed, bound_margin=st.bound_margin, control_period=st.control_period,
-                         sign_epsilon=st.sign_epsilon)
+        g = inequalities(m, bounds, X, U, s, Yref, RefSpeed, bound_margin=st.bound_margin,
+                         control_period=st.control_period, sign_epsilon=st.sign_epsilon)
         self.inequality, self.inequality_blocks, self.inequality_kinds = g.expression, g.blocks, g.kinds
         self.ng = self.inequality.numel()
         self.lbg, self.ubg = g.lower, g.upper

@@ -54,25 +54,27 @@ def reference_joint_speeds(model: SwmrModel, y_ref):
     return ca.sqrt(D**2 + Nv**2 + 1e-12)
 
 
-def sign_margin(epsilon: float, speed):
-    """Lower bound on each |p_dot_iS| at a node: epsilon * s / (s + epsilon), s the planned reference's joint speed
-    at that node's time (`nmpc.ReferenceJointSpeeds`).
+def sign_margin(model: SwmrModel, epsilon: float, ref_speed, y_ref):
+    """Lower bound on each |p_dot_iS| at a node: epsilon * s / (s + epsilon), s the larger of the planned reference's
+    joint speed at that node's time (`ref_speed`: nmpc.ReferenceJointSpeeds) and the state trajectory's (y_ref's).
 
-    It is ~epsilon wherever the reference moves faster than epsilon, and stays below the reference's own joint
-    speed where the reference slows down (to rest at its end), so that the NMPC can follow it down (instead of
+    It is ~epsilon wherever the reference moves faster than epsilon, and stays below the joint speed of one of the
+    two where the reference slows down (to rest at its end), so that the NMPC can follow it down (instead of
     spinning the base to keep every joint above epsilon) until Stopping takes over; it is positive as long as
-    the reference moves. s is the planned reference's, not the state trajectory's: Algorithm 1's trajectory
-    slows down to rest wherever the base is ahead of its reference (after Starting, whose hand-over speed a
-    slowly starting reference had not reached), and a margin following it let the joints stop in Moving, where
-    the coordinating functions are singular.
+    either moves. The state trajectory's alone is not enough: Algorithm 1's trajectory slows down to rest
+    wherever the base is ahead of its reference (after Starting, whose hand-over speed a slowly starting
+    reference had not reached), and a margin following it let the joints stop in Moving, where the coordinating
+    functions are singular. The planned reference's alone is not either: once it has ended, 0, and a base that
+    moves on (the ablation without Stopping) let its joints stop too.
     """
+    speed = ca.fmax(ref_speed, reference_joint_speeds(model, y_ref))
     return epsilon * speed / (speed + epsilon)
 
 
-def inequalities(model: SwmrModel, bounds: Bounds, X, U, s, RefSpeed, *, bound_margin: float, control_period: float,
-                 sign_epsilon: float) -> Inequalities:
+def inequalities(model: SwmrModel, bounds: Bounds, X, U, s, Yref, RefSpeed, *, bound_margin: float,
+                 control_period: float, sign_epsilon: float) -> Inequalities:
     """g of the OCP with states X (NX, N+1), inputs U (NU, N), signs s and the reference's joint speeds at the
-    nodes, RefSpeed (n, N+1) (`sign_margin`)."""
+    nodes, RefSpeed (n, N+1), and the state trajectory's outputs Yref (ny, N+1) (`sign_margin`)."""
     m, bd, N = model, bounds, U.shape[1]
     inner = bd.shrunk(bound_margin)
     v_lo, v_hi = inner.drive_velocity
@@ -100,7 +102,7 @@ def inequalities(model: SwmrModel, bounds: Bounds, X, U, s, RefSpeed, *, bound_m
     for j in range(1, N + 1):  # node 0 is the measured state: nothing to decide there
         chi = X[:, j]
         D, Nv = m.joint_velocity_body(chi)
-        eps = sign_margin(sign_epsilon, RefSpeed[:, j])
+        eps = sign_margin(m, sign_epsilon, RefSpeed[:, j], Yref[:, j])
         # constraint (8) for the coordinating wheel; |p_dot_iS| > 0 keeps sgn(v_iS) of the others. Every row is a
         # speed [m/s], so that its slack costs the same per m/s for every wheel: as |p_dot_iS|^2 - eps^2 [m^2/s^2],
         # a slack of eps^2 (1e-4) dropped the whole constraint for 0.1 of cost, and the NMPC did so wherever
