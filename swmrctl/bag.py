@@ -4,9 +4,11 @@ A rosbag2 MCAP file (profile `ros2`, CDR messages, each type's message definitio
 `ros2msg`), readable by `ros2 bag`, Foxglove, PlotJuggler and the `rosbags` package. The messages are made and
 serialised by `rosbags` (its typestore of ROS 2 Jazzy: the definitions, their hashes, CDR); the file is written
 here, record by record (McapFile), because it must stay readable while the run goes: once a second the messages
-since the last flush are appended and the file closed again behind them with a data-end record and a footer
-(whose summary offset 0 tells a reader to scan the records). A run killed at any moment leaves a bag that holds
-every message up to its last flush.
+since the last flush are appended as a chunk with its message indexes and the file closed again behind them with
+a data-end record and a footer (whose summary offset 0 tells a reader to scan the records). A run killed at any
+moment leaves a bag that holds every message up to its last flush; a run that ends gets the summary section
+(schemas, channels, statistics, chunk indexes, summary offsets) that rosbag2's MCAP storage and Foxglove's indexed
+reader use. Channels carry rosbag2's `offered_qos_profiles` and `topic_type_hash` metadata.
 
 Topics (ROS names, in the robot's namespace as the topics themselves are): the odometry and /tf (odom -> base,
 and map -> odom as heard), the joint states (a ROS target's as received; a simulator's made from its wheels),
@@ -25,6 +27,7 @@ import json
 import math
 import struct
 import time
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -46,32 +49,58 @@ def _record(opcode: int, content: bytes) -> bytes:
     return struct.pack("<BQ", opcode, len(content)) + content
 
 
-def _tail() -> bytes:
-    """Data end (no CRC) and a footer without a summary (offset 0: scan the records), then the magic."""
-    return _record(0x0F, struct.pack("<I", 0)) + _record(0x02, struct.pack("<QQI", 0, 0, 0)) + MAGIC
+def _map(pairs: bytes) -> bytes:
+    return struct.pack("<I", len(pairs)) + pairs
+
+
+# The ROS 2 QoS a channel was offered with, as rosbag2 writes it (`ros2 bag play` publishes with it): the streams'
+# reliable, keep-last writers; the reference's transient local, depth 1 (hw/ros_streams.py's LATCHED).
+_INFINITE = "\n    sec: 9223372036\n    nsec: 854775807"  # rmw's infinite duration
+
+
+def offered_qos(latched: bool = False) -> str:
+    return (f"- history: keep_last\n  depth: {1 if latched else 10}\n  reliability: reliable\n"
+            f"  durability: {'transient_local' if latched else 'volatile'}\n  deadline:{_INFINITE}\n"
+            f"  lifespan:{_INFINITE}\n  liveliness: automatic\n  liveliness_lease_duration:{_INFINITE}\n"
+            "  avoid_ros_namespace_conventions: false")
 
 
 class McapFile:
-    """An MCAP file of profile ros2 written as it goes (see the module's doc)."""
+    """An MCAP file of profile ros2 written as it goes (see the module's doc).
+
+    Each flush appends one chunk (uncompressed) of the messages since the last one, with its message indexes,
+    and ends the file with a data-end record and a footer without a summary (a reader scans the records); `close`
+    ends it instead with the summary section that rosbag2 and Foxglove's indexed readers use: the schemas, the
+    channels, the statistics and a chunk index per chunk, then the summary offsets and a footer pointing at both."""
 
     def __init__(self, path: Path):
         self.path = Path(path)
         self._file = open(self.path, "xb")
-        self._file.write(MAGIC + _record(0x01, _string("ros2") + _string(LIBRARY)))
-        self._end = self._file.tell()  # where the next records go (the tail follows them)
-        self._buffer = io.BytesIO()
+        self._end = 0  # where the next records go (the tail follows them)
+        self._crc = 0  # of the data section so far
+        self._schema_records: list[bytes] = []
+        self._channel_records: list[bytes] = []
         self._schemas: dict[str, int] = {}
         self._channels: dict[tuple[str, str], int] = {}
+        self._pending = io.BytesIO()  # schemas and channels since the last flush (written before its chunk)
+        self._chunk = io.BytesIO()  # messages since the last flush
+        self._index: dict[int, list[tuple[int, int]]] = {}  # the chunk's messages: channel -> (log time, offset)
+        self._chunk_times: list[int] = []
+        self._chunk_indexes: list[bytes] = []
+        self._counts: dict[int, int] = {}
+        self._times: tuple[int, int] | None = None
         self._sequence = 0
         self._flushed_at = time.monotonic()
         self.messages = 0
+        self._append(MAGIC + _record(0x01, _string("ros2") + _string(LIBRARY)))
         self.flush()
 
     def schema(self, name: str, definition: str) -> int:
         if name not in self._schemas:
             self._schemas[name] = k = len(self._schemas) + 1
-            self._buffer.write(_record(0x03, struct.pack("<H", k) + _string(name) + _string("ros2msg")
-                                       + _string(definition)))
+            record = _record(0x03, struct.pack("<H", k) + _string(name) + _string("ros2msg") + _string(definition))
+            self._schema_records.append(record)
+            self._pending.write(record)
         return self._schemas[name]
 
     def channel(self, topic: str, schema: int, metadata: dict[str, str]) -> int:
@@ -79,36 +108,102 @@ class McapFile:
         if key not in self._channels:
             self._channels[key] = k = len(self._channels) + 1
             pairs = b"".join(_string(a) + _string(b) for a, b in metadata.items())
-            self._buffer.write(_record(0x04, struct.pack("<HH", k, schema) + _string(topic) + _string("cdr")
-                                       + struct.pack("<I", len(pairs)) + pairs))
+            record = _record(0x04, struct.pack("<HH", k, schema) + _string(topic) + _string("cdr") + _map(pairs))
+            self._channel_records.append(record)
+            self._pending.write(record)
         return self._channels[key]
 
     def message(self, channel: int, log_time_ns: int, data: bytes) -> None:
         self._sequence += 1
-        self._buffer.write(_record(0x05, struct.pack("<HIQQ", channel, self._sequence, log_time_ns, log_time_ns)
-                                   + bytes(data)))
+        self._index.setdefault(channel, []).append((log_time_ns, self._chunk.tell()))
+        self._chunk.write(_record(0x05, struct.pack("<HIQQ", channel, self._sequence, log_time_ns, log_time_ns)
+                                  + bytes(data)))
+        self._chunk_times.append(log_time_ns)
+        self._counts[channel] = self._counts.get(channel, 0) + 1
         self.messages += 1
         if time.monotonic() - self._flushed_at >= FLUSH_INTERVAL:
             self.flush()
 
-    def flush(self) -> None:
-        """Append what came since the last flush, then the tail: the file on disk is a whole MCAP file again."""
-        data = self._buffer.getvalue()
-        self._buffer.seek(0)
-        self._buffer.truncate()
+    def _append(self, data: bytes) -> None:
         f = self._file
         f.seek(self._end)
         f.write(data)
         self._end = f.tell()
-        f.write(_tail())
+        self._crc = zlib.crc32(data, self._crc)
+
+    def _write_chunk(self) -> None:
+        """The messages since the last flush as a chunk, its message indexes after it, and its chunk index kept
+        for the summary."""
+        records = self._chunk.getvalue()
+        if not records:
+            return
+        start, end = min(self._chunk_times), max(self._chunk_times)
+        body = (struct.pack("<QQQI", start, end, len(records), zlib.crc32(records)) + _string("")
+                + struct.pack("<Q", len(records)) + records)
+        chunk = _record(0x06, body)
+        chunk_at = self._end
+        offsets, indexes = [], []
+        at = chunk_at + len(chunk)
+        for channel, entries in sorted(self._index.items()):
+            pairs = b"".join(struct.pack("<QQ", t, o) for t, o in entries)
+            index = _record(0x07, struct.pack("<H", channel) + _map(pairs))
+            offsets.append(struct.pack("<HQ", channel, at))
+            indexes.append(index)
+            at += len(index)
+        self._append(chunk + b"".join(indexes))
+        self._chunk_indexes.append(_record(0x08, struct.pack("<QQQQ", start, end, chunk_at, len(chunk))
+                                           + _map(b"".join(offsets))
+                                           + struct.pack("<Q", at - chunk_at - len(chunk)) + _string("")
+                                           + struct.pack("<QQ", len(records), len(records))))
+        self._times = (start, end) if self._times is None else (min(self._times[0], start), max(self._times[1], end))
+        self._chunk.seek(0)
+        self._chunk.truncate()
+        self._index.clear()
+        self._chunk_times.clear()
+
+    def flush(self) -> None:
+        """Append what came since the last flush, then the tail: the file on disk is a whole MCAP file again."""
+        pending = self._pending.getvalue()
+        self._pending.seek(0)
+        self._pending.truncate()
+        self._append(pending)
+        self._write_chunk()
+        f = self._file
+        f.seek(self._end)  # the tail (data end and a footer without a summary) is not part of the data section
+        f.write(_record(0x0F, struct.pack("<I", 0)) + _record(0x02, struct.pack("<QQI", 0, 0, 0)) + MAGIC)
+        f.truncate()
         f.flush()
         self._flushed_at = time.monotonic()
+
+    def _summary(self, start: int) -> bytes:
+        """The summary section at `start` (the schemas, channels, statistics and chunk indexes, each a group),
+        its summary offsets and the footer."""
+        start_time, end_time = self._times or (0, 0)
+        counts = b"".join(struct.pack("<HQ", c, n) for c, n in sorted(self._counts.items()))
+        statistics = _record(0x0B, struct.pack("<QHIIIIQQ", self.messages, len(self._schemas), len(self._channels),
+                                               0, 0, len(self._chunk_indexes), start_time, end_time) + _map(counts))
+        groups = [(0x03, b"".join(self._schema_records)), (0x04, b"".join(self._channel_records)),
+                  (0x0B, statistics), (0x08, b"".join(self._chunk_indexes))]
+        summary, offsets, at = b"", b"", start
+        for opcode, data in groups:
+            if data:
+                offsets += _record(0x0E, struct.pack("<BQQ", opcode, at, len(data)))
+                summary += data
+                at += len(data)
+        footer_head = struct.pack("<BQQQ", 0x02, 20, start, at)
+        crc = zlib.crc32(summary + offsets + footer_head)
+        return summary + offsets + footer_head + struct.pack("<I", crc) + MAGIC
 
     def close(self) -> None:
         if self._file.closed:
             return
         try:
             self.flush()
+            f = self._file
+            data_end = _record(0x0F, struct.pack("<I", self._crc))
+            f.seek(self._end)
+            f.write(data_end + self._summary(self._end + len(data_end)))
+            f.truncate()
         finally:
             self._file.close()
 
@@ -191,8 +286,9 @@ def _field_kinds(cls: type) -> dict[str, str]:
 class Bag:
     """A run.mcap: messages of hw/ros_types.py by ROS topic name, each serialised by rosbags."""
 
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, latched: tuple[str, ...] = ()):
         self.file = McapFile(path)
+        self.latched = latched  # the topics published transient local
         self._channels: dict[str, tuple[int, str]] = {}
 
     def write(self, topic: str, msg, stamp: float) -> None:
@@ -206,7 +302,9 @@ class Bag:
         if topic not in self._channels:
             definition, _ = store.generate_msgdef(name, ros_version=2)
             schema = self.file.schema(name, definition)
-            self._channels[topic] = (self.file.channel(topic, schema, {}), name)
+            metadata = {"offered_qos_profiles": offered_qos(topic in self.latched),
+                        "topic_type_hash": store.hash_rihs01(name)}
+            self._channels[topic] = (self.file.channel(topic, schema, metadata), name)
         channel, _ = self._channels[topic]
         from hw.ros_types import Time
 
@@ -301,7 +399,7 @@ class Recorder:
         return self.bag is not None
 
     def begin(self, folder: Path, reference=None, frame: str | None = None) -> None:
-        self.bag = Bag(Path(folder) / BAG_FILE)
+        self.bag = Bag(Path(folder) / BAG_FILE, latched=(self.streams["reference"],))
         self._frame = frame or self.odometry_config.odom_frame
         self._last_t = None
 

@@ -36,6 +36,64 @@ def read_bag(path):
     return out
 
 
+def read_with_mcap(path):
+    """(summary or None, {topic: (schema name, [(log time ns, message)])}): Foxglove's own MCAP reader (PyPI `mcap`)
+    and ROS 2 decoder (`mcap-ros2-support`, from the ros2msg definitions embedded in the file; CRCs checked)."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    out = {}
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()], validate_crcs=True)
+        assert reader.get_header().profile == "ros2"
+        summary = reader.get_summary()
+        for schema, channel, message, decoded in reader.iter_decoded_messages(log_time_order=False):
+            assert (schema.encoding, channel.message_encoding) == ("ros2msg", "cdr")
+            assert set(channel.metadata) == {"offered_qos_profiles", "topic_type_hash"}
+            assert message.publish_time == message.log_time
+            entry = out.setdefault(channel.topic, (schema.name, []))
+            entry[1].append((message.log_time, decoded))
+    return summary, out
+
+
+def assert_mcap_reads_as_rosbags(path, closed: bool):
+    """The `mcap` reader's topics, types, counts and messages are rosbags' (the odometry's poses, the JSON of the
+    statuses), the log times of each topic increase, and a closed bag has the summary rosbag2 and Foxglove's indexed
+    readers use (statistics of every message, a chunk index with message indexes per chunk) while a killed one has
+    none (a reader scans it)."""
+    summary, bag = read_with_mcap(path)
+    theirs = read_bag(path)
+    assert {t: (kind, len(m)) for t, (kind, m) in bag.items()} == {t: (kind, len(m)) for t, (kind, m) in theirs.items()}
+    for topic, (kind, messages) in bag.items():
+        times = [t for t, _ in messages]
+        assert times == [t for t, _ in theirs[topic][1]]
+        assert all(b >= a for a, b in zip(times, times[1:])), topic
+        if kind == "nav_msgs/msg/Odometry":
+            for (_, a), (_, b) in zip(messages, theirs[topic][1]):
+                assert (a.pose.pose.position.x, a.pose.pose.orientation.z) == (b.pose.pose.position.x,
+                                                                              b.pose.pose.orientation.z)
+        if kind == "std_msgs/msg/String":
+            assert [json.loads(m.data) for _, m in messages] == [json.loads(m.data) for _, m in theirs[topic][1]]
+    if not closed:
+        assert summary is None
+        return bag
+    by_id = {c.id: c.topic for c in summary.channels.values()}
+    stats = summary.statistics
+    assert stats.message_count == sum(len(m) for _, m in bag.values())
+    assert {by_id[c]: n for c, n in stats.channel_message_counts.items()} == {t: len(m) for t, (_, m) in bag.items()}
+    assert stats.message_start_time == min(m[0][0] for _, m in bag.values())
+    assert stats.message_end_time == max(m[-1][0] for _, m in bag.values())
+    assert stats.chunk_count == len(summary.chunk_indexes) > 1
+    assert all(ci.message_index_length > 0 and ci.message_index_offsets for ci in summary.chunk_indexes)
+    assert {s.name for s in summary.schemas.values()} == {kind for kind, _ in bag.values()}
+    for schema in summary.schemas.values():  # the dependent types' definitions after rosbag2's separator lines
+        text = schema.data.decode()
+        assert schema.encoding == "ros2msg" and text == STORE.generate_msgdef(schema.name, ros_version=2)[0]
+        if "/" in text.split("=" * 80)[0]:
+            assert "\n" + "=" * 80 + "\nMSG: " in text, schema.name
+    return bag
+
+
 def last_log_row(run) -> dict:
     with open(run / "log.csv", newline="") as f:
         return list(csv.DictReader(f))[-1]
@@ -126,6 +184,10 @@ def test_serve_records_every_run_and_a_killed_run_still_reads(bus):
     odoms = partial[f"{ns}/odom"][1]
     rows = len(open(killed[0] / "log.csv").read().splitlines()) - 1
     assert len(odoms) > 75 and len(odoms) >= rows - 2 * 75  # both written about once a second
+    # Foxglove's readers: the closed bag by its summary, the killed one by scanning it.
+    assert_mcap_reads_as_rosbags(run / BAG_FILE, closed=True)
+    partial = assert_mcap_reads_as_rosbags(killed[0] / BAG_FILE, closed=False)
+    assert set(partial) == set(types)
 
 
 def test_track_records_its_run(tmp_path):
@@ -149,6 +211,20 @@ def test_track_records_its_run(tmp_path):
     assert bag["/truth"][1][-1][1].pose.position.y == pytest.approx(float(row["y_true"]), abs=1e-9)
     assert len(bag["/swmrctl/plan"][1]) == len(bag["/swmrctl/reference_pose"][1]) == steps
     assert max(len(p.poses) for _, p in bag["/swmrctl/plan"][1]) > 5
+    # Foxglove's own reader and decoder: the same topics, types and counts, every message decoded, the odometry's
+    # last pose the run's final pose.
+    theirs = assert_mcap_reads_as_rosbags(run / BAG_FILE, closed=True)
+    assert {t: kind for t, (kind, _) in theirs.items()} == {
+        "/odom": "nav_msgs/msg/Odometry", "/tf": "tf2_msgs/msg/TFMessage",
+        "/drives/joint_states": "sensor_msgs/msg/JointState",
+        "/drives/joint_trajectory": "trajectory_msgs/msg/JointTrajectory",
+        "/swmrctl/reference": "nav_msgs/msg/Path", "/swmrctl/plan": "nav_msgs/msg/Path",
+        "/swmrctl/reference_pose": "geometry_msgs/msg/PoseStamped", "/truth": "geometry_msgs/msg/PoseStamped"}
+    pose = theirs["/odom"][1][-1][1].pose.pose
+    assert (pose.position.x, pose.position.y) == pytest.approx((float(row["x"]), float(row["y"])), abs=1e-9)
+    q = pose.orientation
+    assert math.atan2(2 * q.w * q.z, 1 - 2 * q.z * q.z) == pytest.approx(
+        math.remainder(float(row["theta"]), 2 * math.pi), abs=1e-9)
     # The shipped Foxglove layout shows topics of this bag, and joint indices it has.
     from pathlib import Path as FilePath
 
