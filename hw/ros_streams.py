@@ -4,7 +4,8 @@ plain DDS (the `cyclonedds` package, no ROS installation needed), with the topic
 - out: `swmrctl/status` (std_msgs/String, one JSON object), `swmrctl/reference` (nav_msgs/Path of the timed
   reference being followed; transient local, so that a late subscriber gets it), `swmrctl/plan` (nav_msgs/Path,
   the NMPC's predicted poses, every control step), `swmrctl/reference_pose` (geometry_msgs/PoseStamped, every
-  step); and for a simulator, the odometry (`odom`, `/tf`) as a ROS target publishes it;
+  step), `swmrctl/limits` (std_msgs/Float64MultiArray, transient local: every joint's velocity bounds, limits_message);
+  and for a simulator, the odometry (`odom`, `/tf`) as a ROS target publishes it;
 - in: `swmrctl/path` (nav_msgs/Path: the paths to follow), and with `hardware.pose_source: tf` the map -> odom
   transform on the odometry's tf topic (tf2_msgs/TFMessage, as AMCL and slam_toolbox broadcast it).
 
@@ -28,7 +29,10 @@ from cyclonedds.util import duration
 
 from .ros_dds import QOS
 from .ros_types import (
+    Float64MultiArray,
     Header,
+    MultiArrayDimension,
+    MultiArrayLayout,
     Path,
     Point,
     Pose,
@@ -51,6 +55,35 @@ LATCHED = Qos(
 def quaternion(theta: float) -> Quaternion:
     """A rotation by theta about z."""
     return Quaternion(0.0, 0.0, math.sin(0.5 * theta), math.cos(0.5 * theta))
+
+
+def wheel_joint_names(n: int) -> list[str]:
+    """The joints of a robot file without a `hardware` section: wheel1_drive, wheel1_steer, wheel2_drive, ..."""
+    return [f"wheel{i + 1}_{kind}" for i in range(n) for kind in ("drive", "steer")]
+
+
+def limits_message(robot) -> Float64MultiArray:
+    """Every joint's velocity bounds in its own units (a drive joint's rad/s of spin, a steer joint's rad/s, each
+    with its joint's sign, hw/joint_map.py), in the order of the joint states: data[k] the minimum of joint k,
+    data[2n + k] its maximum (the layout's two dimensions, the second labelled with the joint names). What a plot
+    of the joint states sets against its limits (docs/foxglove-layout.json)."""
+    from .joint_map import JointMap
+
+    n = robot.n
+    if robot.hardware is not None:
+        joints = JointMap.from_robot(robot)
+        names, drive_sign, steer_sign = joints.names, joints.drive_sign, joints.steer_sign
+    else:
+        names, drive_sign, steer_sign = wheel_joint_names(n), np.ones(n), np.ones(n)
+    bounds = robot.bounds
+    drive = np.outer(drive_sign, np.asarray(bounds.drive_velocity, float)) / robot.wheel_radius
+    steer = np.outer(steer_sign, np.asarray(bounds.steer_velocity, float))
+    low, high = np.empty(2 * n), np.empty(2 * n)
+    low[0::2], high[0::2] = drive.min(axis=1), drive.max(axis=1)
+    low[1::2], high[1::2] = steer.min(axis=1), steer.max(axis=1)
+    layout = MultiArrayLayout([MultiArrayDimension("bound (min, max)", 2, 4 * n),
+                               MultiArrayDimension("joint velocity of " + ",".join(names), 2 * n, 2 * n)])
+    return Float64MultiArray(layout, low.tolist() + high.tolist())
 
 
 def pose_message(pose, stamp: Time, frame: str) -> PoseStamped:
@@ -119,6 +152,7 @@ class ServeBus:
         self._reference = writer("reference", Path, LATCHED)
         self._plan = writer("plan", Path)
         self._reference_pose = writer("reference_pose", PoseStamped)
+        self._limits = writer("limits", Float64MultiArray, LATCHED)
         self._paths = DataReader(p, Topic(p, names["path"], Path, qos=QOS), qos=QOS) if listen else None
         self._tf = None
         self.map_frame, self.odom_frame = map_frame, odom_frame
@@ -166,6 +200,9 @@ class ServeBus:
 
     def reference_pose(self, msg: PoseStamped) -> None:
         self._reference_pose.write(msg)
+
+    def limits(self, msg: Float64MultiArray) -> None:
+        self._limits.write(msg)
 
     def close(self) -> None:
         for name in list(vars(self)):

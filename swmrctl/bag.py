@@ -14,7 +14,7 @@ Topics (ROS names, in the robot's namespace as the topics themselves are): the o
 and map -> odom as heard), the joint states (a ROS target's as received; a simulator's made from its wheels),
 the commands as sent in their ROS types (trajectory_msgs/JointTrajectory for the MPO-700's driver, two
 std_msgs/Float64MultiArray for ros2_control's controllers; a simulator's in its robot file's interface, else as
-a JointTrajectory), swmrctl/reference, swmrctl/plan, swmrctl/reference_pose, swmrctl/status and, on a
+a JointTrajectory), swmrctl/reference, swmrctl/plan, swmrctl/reference_pose, swmrctl/limits, swmrctl/status and, on a
 simulator, `truth` (geometry_msgs/PoseStamped: the true pose). Every message is logged at its control step's
 time (a simulator's: simulated time from a fixed epoch).
 """
@@ -399,7 +399,7 @@ class Recorder:
         return self.bag is not None
 
     def begin(self, folder: Path, reference=None, frame: str | None = None) -> None:
-        self.bag = Bag(Path(folder) / BAG_FILE, latched=(self.streams["reference"],))
+        self.bag = Bag(Path(folder) / BAG_FILE, latched=(self.streams["reference"], self.streams["limits"]))
         self._frame = frame or self.odometry_config.odom_frame
         self._last_t = None
 
@@ -465,7 +465,9 @@ class Recorder:
             positions, velocities = self._joints.to_joints(rolling, beta, steer_rate, drive)
             return list(self._joints.names), positions.tolist(), velocities.tolist()
         n = self.robot.n
-        names = [f"wheel{i + 1}_{kind}" for i in range(n) for kind in ("drive", "steer")]
+        from hw.ros_streams import wheel_joint_names
+
+        names = wheel_joint_names(n)
         positions = np.empty(2 * n)
         velocities = np.empty(2 * n)
         positions[0::2], positions[1::2] = rolling, beta
@@ -529,6 +531,10 @@ class Recorder:
     def reference(self, msg, stamp: float) -> None:
         if self.bag is not None:
             self.bag.write(self.streams["reference"], msg, stamp)
+
+    def limits(self, msg, stamp: float) -> None:
+        if self.bag is not None:
+            self.bag.write(self.streams["limits"], msg, stamp)
 
     _now_stamp = 0.0
 

@@ -2,11 +2,13 @@
 the ROS test venv (.venv-ros).
 
 It subscribes swmrctl/status (std_msgs/String), swmrctl/reference (nav_msgs/Path, transient local),
-swmrctl/plan (nav_msgs/Path) and swmrctl/reference_pose (geometry_msgs/PoseStamped) in --namespace; once it
+swmrctl/plan (nav_msgs/Path), swmrctl/reference_pose (geometry_msgs/PoseStamped) and swmrctl/limits
+(std_msgs/Float64MultiArray, transient local) in --namespace; once it
 hears a status it publishes one geometric nav_msgs/Path on swmrctl/path (in odom: --length m along x, a bend
 of --bend m, --poses poses with zero stamps), prints every status as a JSON line, and once the path's status is
 succeeded, failed or rejected (or after --timeout s) prints one last JSON line: how many plans (with poses) and
-reference poses it heard, the reference's pose count and end, the last plan, and the ROS graph's topics and
+reference poses it heard, the reference's pose count and end, the last plan, the last limits (data and the
+labels of their layout), and the ROS graph's topics and
 types; then it exits.
 """
 
@@ -19,7 +21,7 @@ import rclpy
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from std_msgs.msg import String
+from std_msgs.msg import Float64MultiArray, String
 
 
 def main() -> None:
@@ -38,7 +40,7 @@ def main() -> None:
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL, history=HistoryPolicy.KEEP_LAST)
     heard = {"statuses": [], "plans": 0, "full_plans": 0, "last_plan": None, "reference_poses": 0,
-             "reference": None}
+             "reference": None, "limits": None}
 
     def on_status(msg: String) -> None:
         status = json.loads(msg.data)
@@ -63,6 +65,11 @@ def main() -> None:
     node.create_subscription(Path, "swmrctl/plan", on_plan, qos)
     node.create_subscription(Path, "swmrctl/reference", on_reference, latched)
     node.create_subscription(PoseStamped, "swmrctl/reference_pose", on_reference_pose, qos)
+
+    def on_limits(msg: Float64MultiArray) -> None:
+        heard["limits"] = {"data": list(msg.data), "labels": [d.label for d in msg.layout.dim]}
+
+    node.create_subscription(Float64MultiArray, "swmrctl/limits", on_limits, latched)
     publisher = node.create_publisher(Path, "swmrctl/path", qos)
     start = time.monotonic()
     sent_at = None

@@ -9,6 +9,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import re
 import signal
 import struct
 
@@ -143,7 +144,7 @@ def test_serve_records_every_run_and_a_killed_run_still_reads(bus):
         f"{ns}/drives/joint_trajectory": "trajectory_msgs/msg/JointTrajectory",
         f"{ns}/swmrctl/reference": "nav_msgs/msg/Path", f"{ns}/swmrctl/plan": "nav_msgs/msg/Path",
         f"{ns}/swmrctl/reference_pose": "geometry_msgs/msg/PoseStamped", f"{ns}/swmrctl/status": "std_msgs/msg/String",
-        f"{ns}/truth": "geometry_msgs/msg/PoseStamped",
+        f"{ns}/truth": "geometry_msgs/msg/PoseStamped", f"{ns}/swmrctl/limits": "std_msgs/msg/Float64MultiArray",
     }, types
     # The odometry's last pose is the run's final pose (log.csv's last row), and the true pose's too.
     row = last_log_row(run)
@@ -219,7 +220,8 @@ def test_track_records_its_run(tmp_path):
         "/drives/joint_states": "sensor_msgs/msg/JointState",
         "/drives/joint_trajectory": "trajectory_msgs/msg/JointTrajectory",
         "/swmrctl/reference": "nav_msgs/msg/Path", "/swmrctl/plan": "nav_msgs/msg/Path",
-        "/swmrctl/reference_pose": "geometry_msgs/msg/PoseStamped", "/truth": "geometry_msgs/msg/PoseStamped"}
+        "/swmrctl/reference_pose": "geometry_msgs/msg/PoseStamped", "/truth": "geometry_msgs/msg/PoseStamped",
+        "/swmrctl/limits": "std_msgs/msg/Float64MultiArray"}
     pose = theirs["/odom"][1][-1][1].pose.pose
     assert (pose.position.x, pose.position.y) == pytest.approx((float(row["x"]), float(row["y"])), abs=1e-9)
     q = pose.orientation
@@ -230,14 +232,38 @@ def test_track_records_its_run(tmp_path):
 
     layout = json.loads((FilePath(__file__).parents[1] / "docs" / "foxglove-layout.json").read_text())
     named = set(layout["configById"]["3D!swmrctl"]["topics"])
+    plotted = {}
     for key, panel in layout["configById"].items():
         for path in panel.get("paths", []):
-            topic, _, field = path["value"].partition(".")
+            topic, field, index = re.fullmatch(r"(/[\w/]+)\.(\w+)\[(\d+)\]", path["value"]).groups()
             named.add(topic)
-            index = int(field.split("[")[1].rstrip("]"))
-            assert index < len(bag[topic][1][-1][1].name)
+            assert int(index) < len(getattr(bag[topic][1][-1][1], field)), path["value"]
+            plotted.setdefault(key, set()).add((topic, field, int(index)))
     assert named <= set(bag), named - set(bag)  # (and its status panel shows serve's /swmrctl/status)
     assert layout["configById"]["RawMessages!status"]["topicPath"] == "/swmrctl/status.data"
+    # Against their limits: each plot of joint velocities plots every one of those joints' two bounds, which are
+    # the robot's (swmrctl/limits: the minima, then the maxima, in the joint states' order), once a second.
+    from swmrctl.config import load_robot
+
+    robot = load_robot("mpo700")
+    limits = bag["/swmrctl/limits"][1]
+    assert bag["/swmrctl/limits"][0] == "std_msgs/msg/Float64MultiArray"
+    assert len(limits) == pytest.approx(float(row["t"]) + 1, abs=2)
+    data, names = np.array(limits[-1][1].data), bag["/drives/joint_states"][1][-1][1].name
+    n = robot.n
+    assert limits[-1][1].layout.dim[1].label.endswith(",".join(names)) and len(data) == 4 * n
+    v_lo, v_hi = robot.bounds.drive_velocity
+    w_lo, w_hi = robot.bounds.steer_velocity
+    for k in range(n):
+        assert sorted([data[2 * k], data[2 * n + 2 * k]]) == pytest.approx(sorted(
+            np.array([v_lo, v_hi]) / robot.wheel_radius * robot.hardware.wheels[k].drive.sign))
+        assert sorted([data[2 * k + 1], data[2 * n + 2 * k + 1]]) == pytest.approx(sorted(
+            np.array([w_lo, w_hi]) * robot.hardware.wheels[k].steer.sign))
+    for key in ("Plot!steer_rate", "Plot!drive"):
+        joints = {i for topic, field, i in plotted[key] if topic == "/drives/joint_states"}
+        assert joints and all(field == "velocity" for topic, field, _ in plotted[key] if topic == "/drives/joint_states")
+        bounds = {i for topic, _, i in plotted[key] if topic == "/swmrctl/limits"}
+        assert bounds == {j for i in joints for j in (i, 2 * n + i)}, key
     ref = bag["/swmrctl/reference_pose"][1][-1][1].pose.position
     summary = json.loads((run / "summary.json").read_text())
     assert math.hypot(ref.x - float(row["x_ref"]), ref.y - float(row["y_ref"])) < 1e-9 and summary["result"]["ok"]

@@ -470,8 +470,18 @@ def test_a_ros_node_sends_a_path_and_hears_what_serve_does(tmp_path, target, rob
         ns = "/" + bus.namespace
         for topic, kind in [("status", "std_msgs/msg/String"), ("path", "nav_msgs/msg/Path"),
                             ("reference", "nav_msgs/msg/Path"), ("plan", "nav_msgs/msg/Path"),
-                            ("reference_pose", "geometry_msgs/msg/PoseStamped")]:
+                            ("reference_pose", "geometry_msgs/msg/PoseStamped"),
+                            ("limits", "std_msgs/msg/Float64MultiArray")]:
             assert heard["topics"][f"{ns}/swmrctl/{topic}"] == [kind]
+        # The robot's limits, in joint units (a drive joint's spin, a steer joint's rate): the minima, the maxima.
+        from hw.ros_streams import limits_message
+        from swmrctl.config import load_robot
+
+        expected = limits_message(load_robot(robot))
+        assert heard["limits"]["data"] == pytest.approx(expected.data)
+        assert heard["limits"]["labels"] == [d.label for d in expected.layout.dim]
+        n = len(expected.data) // 4
+        assert all(lo < 0 < hi for lo, hi in zip(expected.data[:2 * n], expected.data[2 * n:]))
         assert serve.stop(signal.SIGTERM) == 0, bus.output("serve")
     finally:
         bus.close()

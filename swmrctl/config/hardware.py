@@ -147,6 +147,7 @@ class ServeTopicsConfig(Section):
     reference: TopicName = "swmrctl/reference"  # nav_msgs/Path out, transient local: the timed reference
     plan: TopicName = "swmrctl/plan"  # nav_msgs/Path out, every step: the NMPC's predicted poses
     reference_pose: TopicName = "swmrctl/reference_pose"  # geometry_msgs/PoseStamped out, every step
+    limits: TopicName = "swmrctl/limits"  # std_msgs/Float64MultiArray out, transient local: the joints' velocity bounds
 
 
 class ServeConfig(Section):

@@ -61,12 +61,18 @@ _FAST_PLAN = importlib.util.find_spec("rosbags") is not None
 
 
 class Streams:
-    """The streams of a run (the reference once, the reference pose and the plan every step) to the DDS bus
-    (hw/ros_streams.ServeBus; None: none) and the bag (swmrctl.bag.Recorder; None: none), stamped by `stamp`
-    (a step's time -> seconds)."""
+    """The streams of a run (the reference once, the reference pose and the plan every step, the robot's limits
+    with the reference and once a second) to the DDS bus (hw/ros_streams.ServeBus; None: none) and the bag
+    (swmrctl.bag.Recorder; None: none), stamped by `stamp` (a step's time -> seconds)."""
 
-    def __init__(self, bus, recorder, stamp):
+    LIMITS_PERIOD = 1.0  # s of stamps between two limits messages while a path is followed (a plot draws a line)
+
+    def __init__(self, bus, recorder, stamp, robot):
+        from hw.ros_streams import limits_message
+
         self.bus, self.recorder, self.stamp = bus, recorder, stamp
+        self._limits = limits_message(robot)
+        self._limits_at = -float("inf")
         if _FAST_PLAN:
             from ..bag import path_cdr
 
@@ -92,6 +98,18 @@ class Streams:
             self.bus.plan(plan)
         if self.recorder is not None:
             self.recorder.step(row, self.stamp(row.t), reference_pose=reference_pose, plan=plan)
+        self.limits(row.t)
+
+    def limits(self, t: float, force: bool = False) -> None:
+        """The robot's limits, stamped at t: if `force`, else once every LIMITS_PERIOD."""
+        stamp = self.stamp(t)
+        if not force and stamp - self._limits_at < self.LIMITS_PERIOD:
+            return
+        self._limits_at = stamp
+        if self.bus is not None:
+            self.bus.limits(self._limits)
+        if self.recorder is not None:
+            self.recorder.limits(self._limits, stamp)
 
     def reference(self, reference, frame: str, t0: float) -> None:
         """The timed reference as a nav_msgs/Path (transient local): every 0.1 s, at most 2000 poses."""
@@ -106,6 +124,7 @@ class Streams:
             self.bus.reference(msg)
         if self.recorder is not None:
             self.recorder.reference(msg, self.stamp(t0))
+        self.limits(t0, force=True)
 
 
 def plan_poses(tracker, t: float) -> tuple[np.ndarray, np.ndarray]:

@@ -86,7 +86,7 @@ class Server:
         self.stamp = stamp
         from .observed import Streams
 
-        self.streams = Streams(bus, recorder, stamp)
+        self.streams = Streams(bus, recorder, stamp, robot)
         # What a run imports, imported now: between the robot's last step at rest and its run's first step nothing
         # may take long (a first import took 0.15 s on a loaded machine, and the loop's watchdog trips at 0.1 s).
         from .. import scenario, trajectory  # noqa: F401
@@ -175,6 +175,7 @@ class Server:
         try:
             self._hold_step()
             self.publish(force=True, state=IDLE, reason="waiting for a path")
+            self.streams.limits(self._t, force=True)  # transient local: heard by whoever subscribes later
             while True:
                 self._hold_step()
                 if self._building is not None and self._building.done():

@@ -37,7 +37,7 @@ class ObservedTrack:
             from ..bag import Recorder
 
             self.recorder = Recorder.for_target(robot, target, target_name, settings)
-        self.streams = Streams(self.bus, self.recorder, self.stamp)
+        self.streams = Streams(self.bus, self.recorder, self.stamp, robot)
         self.target = ServedTarget(target, None, stamp=self.stamp, recorder=self.recorder, realtime=target.realtime)
 
     def folder(self, folder: RunFolder) -> RunFolder:
