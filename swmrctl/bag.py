@@ -283,6 +283,12 @@ def _field_kinds(cls: type) -> dict[str, str]:
     return _KINDS[cls]
 
 
+def serialize(msg) -> bytes:
+    """A message of hw/ros_types.py in CDR, as rosbags serialises it (what the bag holds)."""
+    store = typestore()
+    return store.serialize_cdr(to_rosbags(msg, store), ros_type_name(msg))
+
+
 class Bag:
     """A run.mcap: messages of hw/ros_types.py by ROS topic name, each serialised by rosbags."""
 
@@ -292,9 +298,7 @@ class Bag:
         self._channels: dict[str, tuple[int, str]] = {}
 
     def write(self, topic: str, msg, stamp: float) -> None:
-        store = typestore()
-        name = ros_type_name(msg)
-        self.write_cdr(topic, name, store.serialize_cdr(to_rosbags(msg, store), name), stamp)
+        self.write_cdr(topic, ros_type_name(msg), serialize(msg), stamp)
 
     def write_cdr(self, topic: str, name: str, data: bytes, stamp: float) -> None:
         """A message of type `name` (pkg/msg/Name) serialised already (CDR, as rosbags' serialiser makes it)."""
@@ -528,9 +532,12 @@ class Recorder:
 
             self.bag.write(self.streams["status"], String(json.dumps(status)), self._now_stamp)
 
-    def reference(self, msg, stamp: float) -> None:
+    serialize = staticmethod(serialize)  # (no state of the recorder's: any thread may call it)
+
+    def reference_cdr(self, data: bytes, stamp: float) -> None:
+        """The reference (nav_msgs/Path) serialised already (serialize)."""
         if self.bag is not None:
-            self.bag.write(self.streams["reference"], msg, stamp)
+            self.bag.write_cdr(self.streams["reference"], "nav_msgs/msg/Path", data, stamp)
 
     def limits(self, msg, stamp: float) -> None:
         if self.bag is not None:

@@ -83,7 +83,8 @@ class Streams:
         from hw.ros_streams import path_message, pose_message
         from hw.ros_types import Time
 
-        stamp = Time.from_seconds(self.stamp(row.t))
+        self._stamp = self.stamp(row.t)
+        stamp = Time.from_seconds(self._stamp)
         reference_pose = pose_message(row.info.ref_pose, stamp, frame)
         poses, times = plan_poses(tracker, row.t)
         stamps = np.array([self.stamp(t) for t in times])
@@ -99,6 +100,7 @@ class Streams:
         if self.recorder is not None:
             self.recorder.step(row, self.stamp(row.t), reference_pose=reference_pose, plan=plan)
         self.limits(row.t)
+        self.reference_done()
 
     def limits(self, t: float, force: bool = False) -> None:
         """The robot's limits, stamped at t: if `force`, else once every LIMITS_PERIOD."""
@@ -111,8 +113,20 @@ class Streams:
         if self.recorder is not None:
             self.recorder.limits(self._limits, stamp)
 
-    def reference(self, reference, frame: str, t0: float) -> None:
-        """The timed reference as a nav_msgs/Path (transient local): every 0.1 s, at most 2000 poses."""
+    def reference(self, reference, frame: str, t0: float, pool=None) -> None:
+        """The timed reference as a nav_msgs/Path (transient local): every 0.1 s, at most 2000 poses. With a `pool`
+        (an executor) the message is made, published and serialised for the bag there, not in the control loop (a
+        2000-pose reference takes 0.05 s to make and 0.14 s more to serialise for the bag); the bag gets it at the
+        first step after (reference_done), logged at that step's time (a bag's log times never go back)."""
+        self.limits(t0, force=True)
+        if pool is None:
+            self._reference_into_bag(*self._publish_reference(reference, frame, t0))
+        else:
+            self._reference_job = pool.submit(self._publish_reference, reference, frame, t0)
+
+    _reference_job = None
+
+    def _publish_reference(self, reference, frame: str, t0: float) -> tuple[bytes | None, float]:
         from hw.ros_streams import path_message
         from hw.ros_types import Time
 
@@ -122,9 +136,22 @@ class Streams:
                            frame)
         if self.bus is not None:
             self.bus.reference(msg)
-        if self.recorder is not None:
-            self.recorder.reference(msg, self.stamp(t0))
-        self.limits(t0, force=True)
+        data = self.recorder.serialize(msg) if self.recorder is not None and self.recorder.recording else None
+        return data, self.stamp(t0)
+
+    def _reference_into_bag(self, data: bytes | None, stamp: float) -> None:
+        if data is not None and self.recorder is not None:
+            self.recorder.reference_cdr(data, stamp)
+
+    def reference_done(self, wait: bool = False) -> None:
+        """The reference made in the pool into the bag, once made (`wait`: now; its error, if any, raised here)."""
+        job = self._reference_job
+        if job is not None and (wait or job.done()):
+            self._reference_job = None
+            data, stamp = job.result()
+            self._reference_into_bag(data, max(stamp, self._stamp))
+
+    _stamp = -float("inf")  # the last step's
 
 
 def plan_poses(tracker, t: float) -> tuple[np.ndarray, np.ndarray]:

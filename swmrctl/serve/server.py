@@ -252,9 +252,12 @@ class Server:
         self._building = self._pool.submit(self._make_run, path, self._runs)
 
     def _make_run(self, path: CheckedPath, k: int) -> tuple | str:
-        """The run of a path: its trajectory file and samples, its reference and tracker, its run folder; or why
+        """The run of a path: its trajectory file and samples, its reference and tracker, `swmrctl check` of the
+        reference (--strict refuses a path it finds infeasible; the run's summary reports it, made here and not
+        after the run's last step: 0.1-0.17 s at load 5 that the loop at rest would wait), its run folder; or why
         it cannot be followed."""
         from ..config import ConfigError, trajectory_from_dict
+        from ..feasibility import check
         from ..run.folder import safe_name
         from ..trajectory import build_reference
         from .stops import StoppableTracker
@@ -271,13 +274,10 @@ class Server:
             traj = trajectory_from_dict(data, source=str(trajectory_file), base_dir=staging)
             reference = build_reference(traj, self.robot)
             tracker = StoppableTracker(self.controller, reference, moving=self.moving)
-            if self.strict:  # `swmrctl check` of the path's reference
-                from ..feasibility import check
-
-                found = check(self.robot, reference)
-                if not found.feasible:
-                    shutil.rmtree(staging, ignore_errors=True)
-                    return f"{found.describe()} (--strict)"
+            found = check(self.robot, reference, start_steering=traj.start_steering)
+            if self.strict and not found.feasible:
+                shutil.rmtree(staging, ignore_errors=True)
+                return f"{found.describe()} (--strict)"
         except ConfigError as exc:
             shutil.rmtree(staging, ignore_errors=True)
             return f"the path cannot be followed: {exc}"
@@ -286,7 +286,7 @@ class Server:
         folder = ObservedFolder(self.out / f"{stamp}-{name}-{safe_name(self.robot.name)}", self)
         folder.check()
         folder.staging = staging
-        return Run(path, tracker, folder, name), traj, reference
+        return Run(path, tracker, folder, name), traj, reference, found.as_json()
 
     def _start_built(self) -> None:
         future, self._building = self._building, None
@@ -312,7 +312,7 @@ class Server:
             return
         self._follow(*made)
 
-    def _follow(self, run: Run, traj, reference) -> None:
+    def _follow(self, run: Run, traj, reference, feasibility: dict) -> None:
         from ..scenario import Scenario, run_into
 
         path = run.path
@@ -325,8 +325,9 @@ class Server:
         if self.recorder is not None:
             self.recorder.map_frame = self.settings.map_frame
             self.recorder.begin(run.folder.path, reference, path.frame_id)
-        self.streams.reference(reference, path.frame_id, self._t)
-        scenario = Scenario(self.robot, traj, reference, self.controller, run.tracker, self._pose, self._beta)
+        self.streams.reference(reference, path.frame_id, self._t, pool=self._pool)  # made and sent beside the loop
+        scenario = Scenario(self.robot, traj, reference, self.controller, run.tracker, self._pose, self._beta,
+                            feasibility=feasibility)
         state, reason, summary = SUCCEEDED, "", None
         # The run's first step comes a period after one at rest, whatever came before (not recorded: not the run's).
         self.target.recording = False
@@ -348,8 +349,11 @@ class Server:
             self.target.in_map = False
             self.run_ = None
             shutil.rmtree(run.folder.staging, ignore_errors=True)
-            if self.recorder is not None:
-                self.recorder.end()
+            try:
+                self.streams.reference_done(wait=True)  # (a run shorter than the making of its reference)
+            finally:
+                if self.recorder is not None:
+                    self.recorder.end()
         if state == SUCCEEDED:
             if run.stop_reason is not None:
                 state, reason = CANCELLED, run.stop_reason
