@@ -261,7 +261,7 @@ def test_track_records_its_run(tmp_path):
             np.array([w_lo, w_hi]) * robot.hardware.wheels[k].steer.sign))
     for key in ("Plot!steer_rate", "Plot!drive"):
         joints = {i for topic, field, i in plotted[key] if topic == "/drives/joint_states"}
-        assert joints and all(field == "velocity" for topic, field, _ in plotted[key] if topic == "/drives/joint_states")
+        assert joints and all(field == "velocity" for t, field, _ in plotted[key] if t == "/drives/joint_states")
         bounds = {i for topic, _, i in plotted[key] if topic == "/swmrctl/limits"}
         assert bounds == {j for i in joints for j in (i, 2 * n + i)}, key
     ref = bag["/swmrctl/reference_pose"][1][-1][1].pose.position

@@ -104,6 +104,9 @@ class Server:
         self._pool = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="swmrctl-path")
         self._status_at = -math.inf
         self._next_step = time.perf_counter()
+        self._measured_at = math.inf  # perf_counter of the last measurement at rest
+        hardware = robot.hardware
+        self._stamp_gap = math.inf if hardware is None else hardware.joint_state_timeout
         self._beta: np.ndarray | None = None  # the last measured steering (what rest holds)
         self._pose: np.ndarray | None = None  # the last measured pose, odometry frame
         self._t = 0.0  # the last measurement's time
@@ -209,13 +212,20 @@ class Server:
         next command tells them so again; it is counted (stalls_at_rest), the odometry's gap forgiven."""
         from hw.loop_watch import ControlLoopStalled
 
+        late = time.perf_counter() - self._measured_at > self.period + self._stamp_gap
+        if late:
+            # Late by more than the joint states' stamps may jump (a stall shorter than control_overrun): the robot's
+            # joint states kept coming meanwhile, and the reader's queue may have dropped some; at rest nothing moved.
+            self.stalls_at_rest += 1
+            self.target.forgive_stall()
         try:
             meas = self.target.measure()
         except ControlLoopStalled:
-            self.stalls_at_rest += 1
+            self.stalls_at_rest += not late
             self.target.forgive_stall()
             self._next_step = time.perf_counter()
             return
+        self._measured_at = time.perf_counter()
         self._beta, self._pose, self._t = meas.beta, meas.pose, meas.t
         self.status.pose = [round(float(v), 4) for v in meas.pose]
         self.target.command(WheelCommand.rest(meas.beta))
@@ -254,7 +264,7 @@ class Server:
     def _make_run(self, path: CheckedPath, k: int) -> tuple | str:
         """The run of a path: its trajectory file and samples, its reference and tracker, `swmrctl check` of the
         reference (--strict refuses a path it finds infeasible; the run's summary reports it, made here and not
-        after the run's last step: 0.1-0.17 s at load 5 that the loop at rest would wait), its run folder; or why
+        after the run's last step: 0.10-0.17 s at load 5-6 that the loop at rest would wait), its run folder; or why
         it cannot be followed."""
         from ..config import ConfigError, trajectory_from_dict
         from ..feasibility import check
@@ -348,6 +358,10 @@ class Server:
         finally:
             self.target.in_map = False
             self.run_ = None
+            # The run's summary and folder are written after its last step, the robot at rest (0.12 s at load 6):
+            # the joint states' next stamp may come after that gap.
+            self.target.forgive_stall()
+            self._measured_at = math.inf
             shutil.rmtree(run.folder.staging, ignore_errors=True)
             try:
                 self.streams.reference_done(wait=True)  # (a run shorter than the making of its reference)
