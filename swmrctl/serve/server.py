@@ -220,15 +220,17 @@ class Server:
             self.target.forgive_stall()
         try:
             meas = self.target.measure()
+            self._measured_at = time.perf_counter()
+            self._beta, self._pose, self._t = meas.beta, meas.pose, meas.t
+            self.status.pose = [round(float(v), 4) for v in meas.pose]
+            # (a stall between the measurement and the command too: 0.234 s at load 5 ended a serve waiting for a
+            # path; the rest command goes out at the next step)
+            self.target.command(WheelCommand.rest(meas.beta))
         except ControlLoopStalled:
             self.stalls_at_rest += not late
             self.target.forgive_stall()
             self._next_step = time.perf_counter()
             return
-        self._measured_at = time.perf_counter()
-        self._beta, self._pose, self._t = meas.beta, meas.pose, meas.t
-        self.status.pose = [round(float(v), 4) for v in meas.pose]
-        self.target.command(WheelCommand.rest(meas.beta))
         if self.recorder is not None:
             self.recorder.rest_step(meas, self.stamp(meas.t))
         if listen:
