@@ -129,8 +129,10 @@ def test_a_requested_stop_brings_the_base_to_rest_by_the_stop_planner(when):
 # ------------------------------------------------------------------------------- the process, on the simulator
 
 # s: the loop-stall watchdog (hardware.control_overrun, 0.1 s) of the serve runs against the fake robots, which test
-# serve and not that watchdog (tests/test_watchdogs.py does): on 2 cores at load 4-6 a step of serve's was measured
-# 0.171 s after its measurement once (a run stopped, exit 1); these tests tolerate such stalls up to 0.3 s.
+# serve and not that watchdog (tests/test_watchdogs.py does). No part of a step is slow (timed at load 6: measure,
+# tracker step, command and streams 2-25 ms each, the log's flush once a second 20-35 ms; the reference's check and
+# message are made beside the loop), but on 2 cores at load 8-13 the scheduler alone left 0.13-0.38 s between two
+# steps (a run stopped, exit 1): these tests tolerate such stalls up to 0.3 s.
 LOADED_OVERRUN = 0.3
 
 
@@ -470,8 +472,18 @@ def test_a_ros_node_sends_a_path_and_hears_what_serve_does(tmp_path, target, rob
         ns = "/" + bus.namespace
         for topic, kind in [("status", "std_msgs/msg/String"), ("path", "nav_msgs/msg/Path"),
                             ("reference", "nav_msgs/msg/Path"), ("plan", "nav_msgs/msg/Path"),
-                            ("reference_pose", "geometry_msgs/msg/PoseStamped")]:
+                            ("reference_pose", "geometry_msgs/msg/PoseStamped"),
+                            ("limits", "std_msgs/msg/Float64MultiArray")]:
             assert heard["topics"][f"{ns}/swmrctl/{topic}"] == [kind]
+        # The robot's limits, in joint units (a drive joint's spin, a steer joint's rate): the minima, the maxima.
+        from hw.ros_streams import limits_message
+        from swmrctl.config import load_robot
+
+        expected = limits_message(load_robot(robot))
+        assert heard["limits"]["data"] == pytest.approx(expected.data)
+        assert heard["limits"]["labels"] == [d.label for d in expected.layout.dim]
+        n = len(expected.data) // 4
+        assert all(lo < 0 < hi for lo, hi in zip(expected.data[:2 * n], expected.data[2 * n:]))
         assert serve.stop(signal.SIGTERM) == 0, bus.output("serve")
     finally:
         bus.close()

@@ -86,7 +86,7 @@ class Server:
         self.stamp = stamp
         from .observed import Streams
 
-        self.streams = Streams(bus, recorder, stamp)
+        self.streams = Streams(bus, recorder, stamp, robot)
         # What a run imports, imported now: between the robot's last step at rest and its run's first step nothing
         # may take long (a first import took 0.15 s on a loaded machine, and the loop's watchdog trips at 0.1 s).
         from .. import scenario, trajectory  # noqa: F401
@@ -104,6 +104,9 @@ class Server:
         self._pool = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="swmrctl-path")
         self._status_at = -math.inf
         self._next_step = time.perf_counter()
+        self._measured_at = math.inf  # perf_counter of the last measurement at rest
+        hardware = robot.hardware
+        self._stamp_gap = math.inf if hardware is None else hardware.joint_state_timeout
         self._beta: np.ndarray | None = None  # the last measured steering (what rest holds)
         self._pose: np.ndarray | None = None  # the last measured pose, odometry frame
         self._t = 0.0  # the last measurement's time
@@ -175,6 +178,7 @@ class Server:
         try:
             self._hold_step()
             self.publish(force=True, state=IDLE, reason="waiting for a path")
+            self.streams.limits(self._t, force=True)  # transient local: heard by whoever subscribes later
             while True:
                 self._hold_step()
                 if self._building is not None and self._building.done():
@@ -208,16 +212,25 @@ class Server:
         next command tells them so again; it is counted (stalls_at_rest), the odometry's gap forgiven."""
         from hw.loop_watch import ControlLoopStalled
 
+        late = time.perf_counter() - self._measured_at > self.period + self._stamp_gap
+        if late:
+            # Late by more than the joint states' stamps may jump (a stall shorter than control_overrun): the robot's
+            # joint states kept coming meanwhile, and the reader's queue may have dropped some; at rest nothing moved.
+            self.stalls_at_rest += 1
+            self.target.forgive_stall()
         try:
             meas = self.target.measure()
+            self._measured_at = time.perf_counter()
+            self._beta, self._pose, self._t = meas.beta, meas.pose, meas.t
+            self.status.pose = [round(float(v), 4) for v in meas.pose]
+            # (a stall between the measurement and the command too: 0.234 s at load 5 ended a serve waiting for a
+            # path; the rest command goes out at the next step)
+            self.target.command(WheelCommand.rest(meas.beta))
         except ControlLoopStalled:
-            self.stalls_at_rest += 1
+            self.stalls_at_rest += not late
             self.target.forgive_stall()
             self._next_step = time.perf_counter()
             return
-        self._beta, self._pose, self._t = meas.beta, meas.pose, meas.t
-        self.status.pose = [round(float(v), 4) for v in meas.pose]
-        self.target.command(WheelCommand.rest(meas.beta))
         if self.recorder is not None:
             self.recorder.rest_step(meas, self.stamp(meas.t))
         if listen:
@@ -251,9 +264,12 @@ class Server:
         self._building = self._pool.submit(self._make_run, path, self._runs)
 
     def _make_run(self, path: CheckedPath, k: int) -> tuple | str:
-        """The run of a path: its trajectory file and samples, its reference and tracker, its run folder; or why
+        """The run of a path: its trajectory file and samples, its reference and tracker, `swmrctl check` of the
+        reference (--strict refuses a path it finds infeasible; the run's summary reports it, made here and not
+        after the run's last step: 0.10-0.17 s at load 5-6 that the loop at rest would wait), its run folder; or why
         it cannot be followed."""
         from ..config import ConfigError, trajectory_from_dict
+        from ..feasibility import check
         from ..run.folder import safe_name
         from ..trajectory import build_reference
         from .stops import StoppableTracker
@@ -270,13 +286,10 @@ class Server:
             traj = trajectory_from_dict(data, source=str(trajectory_file), base_dir=staging)
             reference = build_reference(traj, self.robot)
             tracker = StoppableTracker(self.controller, reference, moving=self.moving)
-            if self.strict:  # `swmrctl check` of the path's reference
-                from ..feasibility import check
-
-                found = check(self.robot, reference)
-                if not found.feasible:
-                    shutil.rmtree(staging, ignore_errors=True)
-                    return f"{found.describe()} (--strict)"
+            found = check(self.robot, reference, start_steering=traj.start_steering)
+            if self.strict and not found.feasible:
+                shutil.rmtree(staging, ignore_errors=True)
+                return f"{found.describe()} (--strict)"
         except ConfigError as exc:
             shutil.rmtree(staging, ignore_errors=True)
             return f"the path cannot be followed: {exc}"
@@ -285,7 +298,7 @@ class Server:
         folder = ObservedFolder(self.out / f"{stamp}-{name}-{safe_name(self.robot.name)}", self)
         folder.check()
         folder.staging = staging
-        return Run(path, tracker, folder, name), traj, reference
+        return Run(path, tracker, folder, name), traj, reference, found.as_json()
 
     def _start_built(self) -> None:
         future, self._building = self._building, None
@@ -311,7 +324,7 @@ class Server:
             return
         self._follow(*made)
 
-    def _follow(self, run: Run, traj, reference) -> None:
+    def _follow(self, run: Run, traj, reference, feasibility: dict) -> None:
         from ..scenario import Scenario, run_into
 
         path = run.path
@@ -324,8 +337,9 @@ class Server:
         if self.recorder is not None:
             self.recorder.map_frame = self.settings.map_frame
             self.recorder.begin(run.folder.path, reference, path.frame_id)
-        self.streams.reference(reference, path.frame_id, self._t)
-        scenario = Scenario(self.robot, traj, reference, self.controller, run.tracker, self._pose, self._beta)
+        self.streams.reference(reference, path.frame_id, self._t, pool=self._pool)  # made and sent beside the loop
+        scenario = Scenario(self.robot, traj, reference, self.controller, run.tracker, self._pose, self._beta,
+                            feasibility=feasibility)
         state, reason, summary = SUCCEEDED, "", None
         # The run's first step comes a period after one at rest, whatever came before (not recorded: not the run's).
         self.target.recording = False
@@ -346,9 +360,16 @@ class Server:
         finally:
             self.target.in_map = False
             self.run_ = None
+            # The run's summary and folder are written after its last step, the robot at rest (0.12 s at load 6):
+            # the joint states' next stamp may come after that gap.
+            self.target.forgive_stall()
+            self._measured_at = math.inf
             shutil.rmtree(run.folder.staging, ignore_errors=True)
-            if self.recorder is not None:
-                self.recorder.end()
+            try:
+                self.streams.reference_done(wait=True)  # (a run shorter than the making of its reference)
+            finally:
+                if self.recorder is not None:
+                    self.recorder.end()
         if state == SUCCEEDED:
             if run.stop_reason is not None:
                 state, reason = CANCELLED, run.stop_reason
