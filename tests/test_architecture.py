@@ -135,3 +135,12 @@ def test_the_layer_check_catches_an_upward_import(tmp_path):
     assert layer_of("swmrctl.tracker") > layer_of("swmrctl.model")
     assert layer_of("hw.sim") < layer_of("swmrctl.run.loop")
     assert layer_of("swmrctl.interfaces") == 0
+
+
+def test_the_tracker_and_the_wheel_kinematics_stay_below_200_lines():
+    """Issue 24: their state and rules live in tracker/phases.py, fsm.py and kinematics' module functions."""
+    root = Path(__file__).resolve().parents[1]
+    for module, name in [("swmrctl/tracker/tracker.py", "Tracker"), ("swmrctl/kinematics.py", "WheelKinematics")]:
+        [cls] = [n for n in ast.walk(ast.parse((root / module).read_text())) if isinstance(n, ast.ClassDef)
+                 and n.name == name]
+        assert cls.end_lineno - cls.lineno + 1 < 200, (name, cls.end_lineno - cls.lineno + 1)

@@ -223,7 +223,7 @@ def test_start_speed_reached(tracker):
     beta = starting(tracker, 0.3)
     assert slowest_joint(tracker) >= tracker.ctl.start_speed
     _, info = step(tracker, start_pose(tracker), beta)
-    # (this reference starts slower than Starting hands over: its clock moves on, Tracker.join_reference)
+    # (this reference starts slower than Starting hands over: its clock moves on, fsm._join_reference)
     assert info.rules == ["start_speed_reached"] and info.events[0] == "NMPC activated"
     assert info.state == State.MOVING == tracker.state  # the NMPC commands this very step
     assert info.solver_ok

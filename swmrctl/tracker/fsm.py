@@ -208,7 +208,23 @@ def _activate_nmpc(tr, step: Step) -> None:
     signs[0] = np.sign(tr.estimate.v)
     tr.c.nmpc.activate(signs)
     tr.moving_state.activate(tr.held_beta)
-    tr.join_reference(step)
+    _join_reference(tr, step)
+
+
+def _join_reference(tr, step: Step) -> None:
+    """Starting -> Moving: where the reference starts slower than Starting hands over (every joint at start_speed),
+    its clock moves on to the first time its fastest joint moves as fast as the base's, or every joint at the sign
+    constraints' epsilon, whichever comes first (ReferenceJointSpeeds.time_reaching). Otherwise the base is ahead of
+    a reference slower than epsilon: Algorithm 1 slows it down towards rest, which the sign constraints forbid in
+    Moving, and the joints came to rest where the coordinating functions are singular (steering and drive commands
+    of many times the limits, flips). The reference's start slower than epsilon is Starting's to drive, as the
+    reference check counts it (feasibility.near_singular)."""
+    clock = tr.reference_time(step.meas.t)
+    fastest = tr.kinematics.fastest_joint_speed(tr.estimate.twist(tr.held_beta[0]))
+    later = tr.ref_joint_speeds.time_reaching(fastest, tr.robot.nmpc.sign_epsilon, clock) - clock
+    if later > 0.0:
+        tr.phase.advance_reference(later)
+        step.events.append(f"the reference starts slower than the base: its clock moved on by {later:.2f} s")
 
 
 def _rolling_signs_from_rest(tr, beta: np.ndarray) -> np.ndarray:

@@ -58,7 +58,7 @@ class OpenLoopPhase:
             self.t_start = t_start
 
     def advance_reference(self, by: float) -> None:
-        """The reference's clock moved on by `by` seconds (Tracker.join_reference)."""
+        """The reference's clock moved on by `by` seconds (fsm._join_reference)."""
         self.t_start -= by
 
     def hold(self, beta: np.ndarray) -> None:

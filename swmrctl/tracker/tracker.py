@@ -162,21 +162,6 @@ class Tracker:
         # a_init accelerates v_1S, whose sign is wheel 1's rolling sense; the reference starts with Starting
         self.phase.start(meas.beta, float(twist[2] / v1), a_sign * np.sign(v1), self.ctl.a_init, meas.t + self.period)
 
-    def join_reference(self, step: fsm.Step) -> None:
-        """Starting -> Moving: where the reference starts slower than Starting hands over (every joint at start_speed),
-        its clock moves on to the first time its fastest joint moves as fast as the base's, or every joint at the sign
-        constraints' epsilon, whichever comes first (ReferenceJointSpeeds.time_reaching). Otherwise the base is ahead of
-        a reference slower than epsilon: Algorithm 1 slows it down towards rest, which the sign constraints forbid in
-        Moving, and the joints came to rest where the coordinating functions are singular (steering and drive
-        commands of many times the limits, flips). The reference's start slower than epsilon is Starting's to drive,
-        as the reference check counts it (feasibility.near_singular)."""
-        clock = self.reference_time(step.meas.t)
-        fastest = self.kinematics.fastest_joint_speed(self.estimate.twist(self.held_beta[0]))
-        later = self.ref_joint_speeds.time_reaching(fastest, self.robot.nmpc.sign_epsilon, clock) - clock
-        if later > 0.0:
-            self.phase.advance_reference(later)
-            step.events.append(f"the reference starts slower than the base: its clock moved on by {later:.2f} s")
-
     def begin_stopping(self, step: fsm.Step, rule: str, gain: float) -> None:
         """Moving -> Stopping by `rule`, with the steering held where it is and gain K = `gain`."""
         self.moving_state.ended_by(rule)
