@@ -223,7 +223,7 @@ class RosTarget(Target):
                     "Nothing was commanded.")
             time.sleep(POLL)
 
-    def _receive(self) -> None:
+    def _receive(self, newest_only: bool = False) -> None:
         foreign, ours = None, []
         for msg in self._joint_states.take(N=100):
             if isinstance(msg, JointState):
@@ -231,6 +231,8 @@ class RosTarget(Target):
                     ours.append(msg)
                 else:
                     foreign = foreign or msg  # never used; the robot's own samples of the batch still are
+        if newest_only:
+            ours = ours[-1:]
         for i, msg in enumerate(ours):
             self.intake.take(msg, queued=i < len(ours) - 1)
             if self.joint_state_observer is not None:
@@ -246,10 +248,12 @@ class RosTarget(Target):
 
     # ------------------------------------------------------------------ Target
     def measure(self) -> Measurement:
-        if not self.dry_run and self.loop.measured():
-            # The first step: the odometry was not used until now, so the time since connecting is no gap.
+        first = not self.dry_run and self.loop.measured()
+        if first:
+            # The first step: the odometry was not used until now, so the time since connecting is no gap; of the
+            # joint states queued since then (up to a second's) the newest is the robot's state.
             self.intake.stamps.resume()
-        self._receive()
+        self._receive(newest_only=first)
         self._check_writers()
         try:
             self.intake.check()

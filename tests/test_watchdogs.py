@@ -172,8 +172,8 @@ def test_a_stall_while_the_joint_states_are_taken_in_is_the_loops(bus, monkeypat
     target = Mpo700(scenario.robot, scenario.reference.start_pose(), bus.ros)
     receive, steps, resumed = target._receive, itertools.count(), []
 
-    def stalled_receive():
-        receive()  # taken in; then the process stops before the watchdogs look
+    def stalled_receive(*args, **kwargs):
+        receive(*args, **kwargs)  # taken in; then the process stops before the watchdogs look
         if next(steps) == 150:
             time.sleep(0.3)
             resumed.append(time.monotonic())
@@ -205,14 +205,14 @@ def test_a_late_step_within_the_overrun_loses_no_joint_state(bus, tmp_path, monk
     target = Mpo700(scenario.robot, scenario.reference.start_pose(), bus.ros)
     receive, steps, late = target._receive, itertools.count(), []
 
-    def late_receive():
+    def late_receive(*args, **kwargs):
         if next(steps) == 150:
             before = target.intake.stamps.accepted
             time.sleep(0.25)  # 25 joint states at the fake's 100 Hz come meanwhile
-            receive()
+            receive(*args, **kwargs)
             late.append(target.intake.stamps.accepted - before)
         else:
-            receive()
+            receive(*args, **kwargs)
 
     monkeypatch.setattr(target, "_receive", late_receive)
     try:
