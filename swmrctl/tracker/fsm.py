@@ -40,6 +40,7 @@ import numpy as np
 
 from ..interfaces import Measurement, State
 from . import final_approach
+from .nearest import nearest_ahead
 from .stop_planner import AT_REST_ON_GOAL, CLOSEST_AFTER_END, CRAWLING, NEAREST_REST, OVERRUN, TURNS_BACK
 
 NO_PLAN = "no_plan"
@@ -218,8 +219,20 @@ def _join_reference(tr, step: Step) -> None:
     a reference slower than epsilon: Algorithm 1 slows it down towards rest, which the sign constraints forbid in
     Moving, and the joints came to rest where the coordinating functions are singular (steering and drive commands
     of many times the limits, flips). The reference's start slower than epsilon is Starting's to drive, as the
-    reference check counts it (feasibility.near_singular)."""
+    reference check counts it (feasibility.near_singular).
+
+    Before that, a base that starts ahead along the reference (off its start: a path from where an earlier one was
+    begun, a replaced path's stop that overshot) has its clock moved on to the first reference pose nearest it
+    (nearest.nearest_ahead), if that is nearer by more than control.goal_distance: else the NMPC slows the base
+    towards rest to wait for the reference, where the coordinating functions' steering rates grow without bound (a
+    base 0.31 m ahead was commanded 10 rad/s steering rates, a fault, 0.15 s after the NMPC took over)."""
     clock = tr.reference_time(step.meas.t)
+    ahead, nearest, now = nearest_ahead(tr.ref.sample, tr.ref.duration, step.meas.pose, clock, tr.join_heading)
+    if now - nearest > tr.ctl.goal_distance:
+        tr.phase.advance_reference(ahead - clock)
+        step.events.append(f"the base starts {now - nearest:.3f} m (in pose) nearer a later reference pose: its clock "
+                           f"moved on by {ahead - clock:.2f} s")
+        clock = ahead
     fastest = tr.kinematics.fastest_joint_speed(tr.estimate.twist(tr.held_beta[0]))
     later = tr.ref_joint_speeds.time_reaching(fastest, tr.robot.nmpc.sign_epsilon, clock) - clock
     if later > 0.0:

@@ -39,6 +39,7 @@ import numpy as np
 
 from ..config.robot import ControlConfig
 from ..kinematics import WheelKinematics, integrate_pose, pose_step, wrap_angle
+from .nearest import pose_distances
 
 OVERRUN = "overrun"
 TURNS_BACK = "turns_back"
@@ -286,9 +287,7 @@ class CatchUp:
         return nearest, self._rate(nearest), nearest
 
     def _distances(self, poses: np.ndarray, pose: np.ndarray) -> np.ndarray:
-        turn = np.remainder(poses[:, 2] - pose[2] + math.pi, 2.0 * math.pi) - math.pi
-        return np.sqrt((poses[:, 0] - pose[0]) ** 2 + (poses[:, 1] - pose[1]) ** 2
-                       + (self.heading_weight * turn) ** 2)
+        return pose_distances(poses, pose, self.heading_weight)
 
     def _nearest(self, pose: np.ndarray, lo: float, hi: float) -> float:
         """The reference time in [lo, hi] whose pose is nearest `pose`: the nearest of the table's points in [lo, hi],
