@@ -43,11 +43,46 @@ def test_a_base_behind_follows_the_nearest_reference_time_at_a_braking_rate():
     tau = DURATION - 0.2
     pose = np.array([V * (tau - 0.5), 0.003, 0.0])  # half a second of the reference behind, 3 mm aside
     followed, rate, kept = CLOCK.clock(tau, pose, None)
-    assert followed == pytest.approx(tau - 0.5, abs=1e-4) and kept == followed
+    assert followed == pytest.approx(tau - 0.5, abs=1e-4) and kept.time == followed and not kept.given_up
     assert rate == pytest.approx(rate_at(followed), rel=1e-3) and rate < 1.0
     # never back: a base that fell further behind keeps the time it had, and the reference's end is the end
-    assert CLOCK.clock(tau + 0.1, pose - [0.2, 0.0, 0.0], kept)[0] == pytest.approx(kept)
-    assert CLOCK.clock(DURATION + 0.5, np.array([V * DURATION, 0.0, 0.0]), kept) == (DURATION, 1.0, DURATION)
+    assert CLOCK.clock(tau + 0.1, pose - [0.2, 0.0, 0.0], kept)[0] == pytest.approx(kept.time)
+    end = CLOCK.clock(DURATION + 0.5, np.array([V * DURATION, 0.0, 0.0]), kept)
+    assert end[:2] == (DURATION, 1.0) and end[2].time == DURATION
+
+
+def test_a_followed_time_that_stalls_gives_the_catch_up_up():
+    """A base that does not move on along the reference it follows: after STALL_WINDOW s of the clock with the
+    followed time moved on by less than STALL_RATE of it, the clock's time, to the end of Moving."""
+    from swmrctl.tracker.stop_planner import STALL_RATE, STALL_WINDOW
+
+    tau = DURATION - 2.0
+    pose = np.array([V * (tau - 1.0), 0.02, 0.0])  # a second of the reference behind, 2 cm aside
+    followed, _, kept = CLOCK.clock(tau, pose, None)
+    for k in range(1, round(STALL_WINDOW / 0.05)):  # the base stays where it is: the followed time stalls
+        followed, _, kept = CLOCK.clock(tau + 0.05 * k, pose, kept)
+        assert followed == pytest.approx(tau - 1.0, abs=1e-3) and not kept.given_up
+    later = tau + STALL_WINDOW
+    assert CLOCK.clock(later, pose, kept)[:2] == (later, 1.0)
+    given_up = CLOCK.clock(later, pose, kept)[2]
+    assert given_up.given_up and CLOCK.clock(later + 0.5, pose, given_up) == (later + 0.5, 1.0, given_up)
+    # a base that moves on along it at more than STALL_RATE of the clock keeps it
+    followed, _, kept = CLOCK.clock(tau, pose, None)
+    for k in range(1, round(3 * STALL_WINDOW / 0.05)):
+        t = tau + 0.05 * k
+        followed, _, kept = CLOCK.clock(t, pose + [V * 2 * STALL_RATE * 0.05 * k, 0.0, 0.0], kept)
+        assert not kept.given_up and followed < t
+
+
+def test_no_catch_up_before_where_moving_began():
+    """A base beside the reference's stretch before the time at which the NMPC began to follow it (a start off the
+    reference's start) has not fallen behind: the clock's time."""
+    tau, floor = DURATION - 3.0, DURATION - 3.5
+    beside_the_start = np.array([V * (DURATION - 4.0), 0.1, 0.0])  # nearest a time before the floor
+    assert CLOCK.clock(tau, beside_the_start, None, floor) == (tau, 1.0, None)
+    assert CLOCK.clock(tau, beside_the_start, None)[0] == pytest.approx(DURATION - 4.0, abs=1e-3)  # no floor: it does
+    behind_after_it = np.array([V * (floor + 0.2), 0.0, 0.0])
+    assert CLOCK.clock(tau, behind_after_it, None, floor)[0] == pytest.approx(floor + 0.2, abs=1e-3)
 
 
 def test_the_rate_is_one_where_the_rest_of_the_reference_can_stop():

@@ -330,7 +330,7 @@ def test_a_base_behind_at_the_end_goes_on(tracker):
     _, info = moving(tracker, tracker.ref.duration + 0.5, behind_final(tracker, 0.1), 0.05,
                      rest_error=Approach(0.04, on_goal=False, ended=True))
     assert info.rules == [] and info.state == State.MOVING
-    assert tracker.caught_up is not None and tracker.caught_up < tracker.ref.duration - 0.1
+    assert tracker.caught_up is not None and tracker.caught_up.time < tracker.ref.duration - 0.1
 
 
 def test_crawling(tracker, parts):

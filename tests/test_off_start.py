@@ -1,5 +1,7 @@
-"""A base that starts ahead along its reference (off its start) is tracked: at the NMPC's activation the reference's
-clock moves on to the first reference pose nearest the base (fsm._join_reference, nearest.nearest_ahead).
+"""A base that starts off its reference's start is tracked: ahead along it, the reference's clock moves on at the
+NMPC's activation to the first reference pose nearest the base (fsm._join_reference, nearest.nearest_ahead);
+beside a short path, the catch-up of a base behind at the end neither begins before where Moving began nor holds
+a reference time that stalls (stop_planner.CatchUp).
 
 Found by serve's CI run: a path sent from where the robot was, then the previous path's stop carried the robot
 0.31 m past the new path's first pose; Starting handed over with the reference 0.31 m behind, the NMPC slowed the
@@ -19,14 +21,14 @@ from swmrctl.tracker.nearest import nearest_ahead
 JOINED = "nearer a later reference pose"
 
 
-def s_bend_csv(length: float = 0.8, bend: float = 0.1, points: int = 25) -> str:
+def s_bend_csv(length: float = 0.8, bend: float = 0.1, points: int = 25, heading: bool = True) -> str:
     """A planner's path without times: an S-bend of `length` m along x from (0, 0), the heading held at 0 (as the
-    failing run's path was sent)."""
+    failing run's path was sent), or without headings (heading=False: the path's tangent, up to 0.37 rad)."""
     rows = []
     for k in range(points):
         u = k / (points - 1)
-        rows.append(f"{length * u:.6f},{bend * math.sin(math.pi * u):.6f},0.0")
-    return "x,y,theta\n" + "\n".join(rows) + "\n"
+        rows.append(f"{length * u:.6f},{bend * math.sin(math.pi * u):.6f}" + (",0.0" if heading else ""))
+    return ("x,y,theta\n" if heading else "x,y\n") + "\n".join(rows) + "\n"
 
 
 def track(tmp_path, robot: str, trajectory: dict, sim: SimOptions | None = None) -> dict:
@@ -55,6 +57,20 @@ def test_a_base_ahead_of_a_planners_path_tracks_it(tmp_path, robot, start):
         "timing": {"duration": 4.57, "profile": "smooth", "ramp": 1.8}, "start_pose": [*start, 0.0]})
     assert_tracked(summary)
     assert any(JOINED in e["event"] for e in summary["events"]), summary["events"]
+
+
+@pytest.mark.parametrize("robot, start", [("mpo700", (0.0, -0.17)), ("tri3", (0.0, -0.17)), ("mpo700", (0.31, -0.08))],
+                         ids=["beside-its-start-mpo700", "beside-its-start-tri3", "ahead-and-aside-mpo700"])
+def test_a_base_off_a_short_tangent_path_tracks_it(tmp_path, robot, start):
+    """The S-bend without headings (tangent orientation): 0.17 m beside its start the catch-up held the reference
+    at the path's start while the base crawled (0.75 m / 1.1 rad off after the overrun); ahead and aside it held
+    the reference 1.4 cm before the end while the base crawled beside it with its heading off (0.14 m off). (tri3
+    ahead and aside still ends 31 mm / 68 mrad off, by closest_after_end: docs/method.md, section 3.1.)"""
+    write_file(tmp_path, "bend.csv", s_bend_csv(heading=False))
+    summary = track(tmp_path, robot, {
+        "name": "bend", "path": {"type": "samples", "file": "bend.csv"}, "smoothing": {"tolerance": 0.0},
+        "timing": {"duration": 4.57, "profile": "smooth", "ramp": 1.8}, "start_pose": [*start, 0.0]})
+    assert_tracked(summary)
 
 
 @pytest.mark.parametrize("seed", [1, 2])

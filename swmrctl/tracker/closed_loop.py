@@ -69,7 +69,10 @@ def stop_decision(tr, step: Step) -> StopDecision | None:
         step.chi = tr.chi(meas)
         tau, rate, caught_up = clock, 1.0, tr.caught_up
         if tr.catch_up is not None:  # a base behind near the end: the reference followed from where it is
-            tau, rate, caught_up = tr.catch_up.clock(clock, meas.pose, caught_up)
+            tau, rate, caught_up = tr.catch_up.clock(clock, meas.pose, caught_up, tr.moving_state.joined_at)
+            if caught_up is not None and caught_up.given_up and not tr.caught_up.given_up:
+                step.events.append(f"the catch-up gave up: the reference time it followed stalled at "
+                                   f"{caught_up.time:.2f} s (the clock's {clock:.2f} s followed)")
         times = tau + rate * tr.node_times
         x, coefficients, rates = tr.ref.node_data(times)
         speeds = tr.ref_joint_speeds.at(times)

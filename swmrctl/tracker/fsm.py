@@ -238,6 +238,7 @@ def _join_reference(tr, step: Step) -> None:
     if later > 0.0:
         tr.phase.advance_reference(later)
         step.events.append(f"the reference starts slower than the base: its clock moved on by {later:.2f} s")
+    tr.moving_state.joined(tr.reference_time(step.meas.t))
 
 
 def _rolling_signs_from_rest(tr, beta: np.ndarray) -> np.ndarray:

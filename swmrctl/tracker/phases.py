@@ -163,7 +163,8 @@ class MovingState:
     def __init__(self):
         # where every wheel is commanded to be; the coordinated wheels' move only by their commanded rates
         self.beta_set: np.ndarray | None = None
-        self.caught_up: float | None = None  # CatchUp's reference time once it has begun
+        self.caught_up = None  # what CatchUp keeps once it has begun (stop_planner.Followed)
+        self.joined_at = 0.0  # the reference time at which Moving began (after fsm._join_reference)
         self.rest_error = None  # the stop planner's Approach at the last step: how its predicted landing has gone
         self.hold = RuleHold()  # a stop rule's decision, held before it ends Moving
         self.moving_ended_by: str | None = None  # the rule that ended Moving
@@ -174,6 +175,10 @@ class MovingState:
         """Moving begins with every wheel's set-point at `beta` (copied)."""
         self.beta_set = beta.copy()
 
+    def joined(self, clock: float) -> None:
+        """Moving follows the reference from its time `clock` on (fsm._join_reference)."""
+        self.joined_at = clock
+
     def steering_set(self, beta1: float) -> np.ndarray:
         """The set-points of this step, wheel 1's the measured angle (it is steered by omega_1, not from one)."""
         self.beta_set[0] = beta1
@@ -183,7 +188,7 @@ class MovingState:
         """Where this step's command tells every wheel to be at the next (the set-points' move by their rates)."""
         self.beta_set = beta
 
-    def planned(self, rest_error, caught_up: float | None) -> None:
+    def planned(self, rest_error, caught_up) -> None:
         """The stop planner's Approach and CatchUp's reference time at this step, for the next."""
         self.rest_error, self.caught_up = rest_error, caught_up
 

@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import numpy as np
 
@@ -52,6 +52,10 @@ CRAWLING = "crawling"
 CATCH_UP_HEADING = 3.0
 CATCH_UP_BRAKING = 0.5
 TABLE_POINTS = 801  # CatchUp's table of the reference's last 2 stop_lead seconds
+# CatchUp gives up (the clock's time from then on) once its followed time has moved on by less than STALL_RATE
+# times the clock over STALL_WINDOW s of the clock: the base does not progress along the reference it follows
+STALL_WINDOW = 1.0
+STALL_RATE = 0.1
 STOP_RULES = (OVERRUN, TURNS_BACK, AT_REST_ON_GOAL, NEAREST_REST, CLOSEST_AFTER_END, CRAWLING)  # in the order asked
 
 
@@ -234,6 +238,15 @@ class StopPlanner:
         return min(k_cap, self.deceleration / fastest) if fastest > 0 else k_cap
 
 
+class Followed(NamedTuple):
+    """What CatchUp keeps from a Moving step to the next once it has begun."""
+
+    time: float  # the reference time followed
+    since_clock: float  # the clock's time at which the stall check's window began ...
+    since_time: float  # ... and the followed time then
+    given_up: bool = False  # the followed time stalled: the clock's time to the end of Moving
+
+
 @dataclass(frozen=True)
 class CatchUp:
     """The reference clock of a base that has fallen behind its reference near the end (docs/method.md, 3.2).
@@ -269,22 +282,38 @@ class CatchUp:
         speed = np.sqrt(rates[:, 0] ** 2 + rates[:, 1] ** 2 + (self.heading_weight * rates[:, 2]) ** 2)
         object.__setattr__(self, "_table", (times, poses, remaining, speed))
 
-    def clock(self, tau: float, pose: np.ndarray, engaged: float | None) -> tuple[float, float, float | None]:
+    def clock(self, tau: float, pose: np.ndarray, engaged: Followed | None,
+              floor: float = 0.0) -> tuple[float, float, Followed | None]:
         """(the reference time the NMPC follows, the rate of that time, what to keep for the next step).
 
         tau: the clock's reference time; engaged: what the previous step kept (None: not caught up yet, the
-        clock's time at rate 1)."""
+        clock's time at rate 1); floor: the reference time at which Moving began (fsm._join_reference).
+
+        It does not begin where the nearest time is the floor: a base beside the stretch before the reference time
+        at which the NMPC began to follow it has not fallen behind a reference that ran away (it started off the
+        reference's start). A followed time that stalls (less than STALL_RATE of the clock over STALL_WINDOW) gives the catch-up up for
+        the rest of Moving: a base beside a slow stretch of the reference (off the start of a short path, or beside
+        its last centimetres with its heading off) had the reference held nearest it while it crawled, and nothing
+        moved on until the overrun (0.14-0.75 m off); following the clock, it was tracked or the stop rules landed
+        it."""
         end = self.duration
+        if engaged is not None and engaged.given_up:
+            return tau, 1.0, engaged
         if engaged is None and (tau < end - self.lead or tau <= 0.0):
             return tau, 1.0, None
-        lo = max(0.0, tau - self.lead) if engaged is None else engaged
+        lo = max(0.0, floor, tau - self.lead) if engaged is None else engaged.time
         hi = max(lo, min(tau, end))
         nearest = self._nearest(pose, lo, hi)
-        if engaged is None and hi - nearest <= self.behind:  # (past the end, the reference rests at its end)
-            return tau, 1.0, None  # following closely: the clock's time
+        if engaged is None and (hi - nearest <= self.behind or (nearest <= floor and floor > 0.0)):
+            return tau, 1.0, None  # following closely (past the end, the reference rests at its end), or off its start
         if nearest >= end:
-            return end, 1.0, end
-        return nearest, self._rate(nearest), nearest
+            return end, 1.0, Followed(end, tau, end)
+        kept = Followed(nearest, tau, nearest) if engaged is None else engaged._replace(time=nearest)
+        if tau - kept.since_clock >= STALL_WINDOW:
+            if nearest - kept.since_time < STALL_RATE * (tau - kept.since_clock):
+                return tau, 1.0, kept._replace(given_up=True)
+            kept = Followed(nearest, tau, nearest)
+        return nearest, self._rate(nearest), kept
 
     def _distances(self, poses: np.ndarray, pose: np.ndarray) -> np.ndarray:
         return pose_distances(poses, pose, self.heading_weight)
