@@ -18,7 +18,7 @@ from hw.sim import SimOptions
 from swmrctl.scenario import build_scenario, execute, make_target
 from swmrctl.tracker.nearest import nearest_ahead
 
-JOINED = "nearer a later reference pose"
+JOINED = "nearer a later reference position"
 
 
 def s_bend_csv(length: float = 0.8, bend: float = 0.1, points: int = 25, heading: bool = True) -> str:

@@ -222,15 +222,18 @@ def _join_reference(tr, step: Step) -> None:
     reference check counts it (feasibility.near_singular).
 
     Before that, a base that starts ahead along the reference (off its start: a path from where an earlier one was
-    begun, a replaced path's stop that overshot) has its clock moved on to the first reference pose nearest it
+    begun, a replaced path's stop that overshot) has its clock moved on to the first reference position nearest it
     (nearest.nearest_ahead), if that is nearer by more than control.goal_distance: else the NMPC slows the base
     towards rest to wait for the reference, where the coordinating functions' steering rates grow without bound (a
-    base 0.31 m ahead was commanded 10 rad/s steering rates, a fault, 0.15 s after the NMPC took over)."""
+    base 0.31 m ahead was commanded 10 rad/s steering rates, a fault, 0.15 s after the NMPC took over). Positions
+    only: with the catch-up's heading term a reference that turns in place at its start (orientation `rate`) had
+    its clock moved on by seconds to match the heading that Starting's rotation had reached, leaving the base far
+    behind in position (random robots: 31 of 769 campaign runs moved, faults at 5-11 m/s asked)."""
     clock = tr.reference_time(step.meas.t)
-    ahead, nearest, now = nearest_ahead(tr.ref.sample, tr.ref.duration, step.meas.pose, clock, tr.join_heading)
+    ahead, nearest, now = nearest_ahead(tr.ref.sample, tr.ref.duration, step.meas.pose, clock, 0.0)
     if now - nearest > tr.ctl.goal_distance:
         tr.phase.advance_reference(ahead - clock)
-        step.events.append(f"the base starts {now - nearest:.3f} m (in pose) nearer a later reference pose: its clock "
+        step.events.append(f"the base starts {now - nearest:.3f} m nearer a later reference position: its clock "
                            f"moved on by {ahead - clock:.2f} s")
         clock = ahead
     fastest = tr.kinematics.fastest_joint_speed(tr.estimate.twist(tr.held_beta[0]))

@@ -81,10 +81,9 @@ class Tracker:
         self.planner = StopPlanner(self.kinematics, self.ctl, self.ref.final_pose(), self.ref.duration, min(-lo, hi),
                                    crawl_speed=crawl)
         # the NMPC's reference clock near the end for a base that has fallen behind (not in the ablations)
-        self.join_heading = CATCH_UP_HEADING * controller.size  # m/rad: its metric, also fsm._join_reference's
         self.catch_up = None if self.without or moving != "nmpc" else CatchUp(
             self.ref.sample, self.ref.duration, self.ctl.stop_lead, controller.ocp.settings.dt,
-            self.join_heading, CATCH_UP_BRAKING * min(-lo, hi))
+            CATCH_UP_HEADING * controller.size, CATCH_UP_BRAKING * min(-lo, hi))
         self.estimate = ReducedState(self.kinematics, self.period)
         self.node_times = controller.ocp.settings.dt * np.arange(controller.ocp.N + 1)  # the NMPC's, from a step
         self._commands = {**_OPEN_LOOP_COMMANDS, State.MOVING: _MOVING_COMMANDS[moving]}
