@@ -115,7 +115,11 @@ def assert_baseline_result(summary) -> None:
     else:
         if summary["fault"]:  # it asked a wheel for more than 3 times a limit: a fault, not clamped (issue 25)
             assert "more than 3 times its limit" in summary["fault"], summary["fault"]
-            assert summary["bounds"]["violations"] == 0 and reasons[0].startswith("a fault: "), reasons
+            # (the commands before it may have been clamped: the follower clamps by design; beside a busy CPU a
+            # quarter turn clamped one, then faulted)
+            assert reasons[0].startswith("a fault: "), reasons
+            assert all(why.startswith(("a fault: ", "it ended ")) or "beyond the wheel limits" in why
+                       or "steering flip" in why for why in reasons[1:]), reasons
             return
         assert summary["bounds"]["violations"] > 0 and reasons, reasons
         assert all("beyond the wheel limits" in why or "steering flip" in why for why in reasons), reasons

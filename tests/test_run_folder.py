@@ -146,13 +146,17 @@ def send(signum):
     return lambda: os.kill(os.getpid(), signum)
 
 
-@pytest.mark.parametrize("fault, message", [
-    (raise_(FloatingPointError("injected")), "FloatingPointError during the run: injected; the robot was brought to rest"),
-    (raise_(KeyboardInterrupt()), "interrupted; the robot was brought to rest"),
-    (send(signal.SIGTERM), "interrupted; the robot was brought to rest"),
-    (send(signal.SIGHUP), "interrupted; the robot was brought to rest"),
-], ids=["exception", "ctrl-c", "sigterm", "sighup"])
-def test_a_run_that_fails_while_moving_keeps_its_folder_marked_failed(tmp_path, monkeypatch, fault, message):
+@pytest.fixture
+def default_stop_signals():
+    """SIGTERM and SIGHUP at their defaults during the test, whatever the test process inherited (under `nohup`
+    SIGHUP is ignored, and a run leaves an ignored signal ignored), and as they were afterwards."""
+    before = {s: signal.signal(s, signal.SIG_DFL) for s in (signal.SIGTERM, signal.SIGHUP)}
+    yield
+    for signum, handler in before.items():
+        signal.signal(signum, handler)
+
+
+def failing_at_step_200(monkeypatch, fault) -> None:
     step, calls = Tracker.step, []
 
     def failing(self, meas):
@@ -162,6 +166,27 @@ def test_a_run_that_fails_while_moving_keeps_its_folder_marked_failed(tmp_path, 
         return step(self, meas)
 
     monkeypatch.setattr(Tracker, "step", failing)
+
+
+def test_a_hangup_that_nohup_ignores_does_not_stop_the_run(tmp_path, monkeypatch, default_stop_signals):
+    """Under `nohup` (SIGHUP ignored) a hangup does not end the run, and SIGHUP stays ignored after it."""
+    signal.signal(signal.SIGHUP, signal.SIG_IGN)
+    failing_at_step_200(monkeypatch, send(signal.SIGHUP))
+    out = tmp_path / "run"
+    result = track("--robot", "duo2", "--trajectory", "line", "--out", str(out))
+    assert result.exit_code == 0, result.output
+    assert summary_of(out)["result"]["ok"] and signal.getsignal(signal.SIGHUP) is signal.SIG_IGN
+
+
+@pytest.mark.parametrize("fault, message", [
+    (raise_(FloatingPointError("injected")), "FloatingPointError during the run: injected; the robot was brought to rest"),
+    (raise_(KeyboardInterrupt()), "interrupted; the robot was brought to rest"),
+    (send(signal.SIGTERM), "interrupted; the robot was brought to rest"),
+    (send(signal.SIGHUP), "interrupted; the robot was brought to rest"),
+], ids=["exception", "ctrl-c", "sigterm", "sighup"])
+def test_a_run_that_fails_while_moving_keeps_its_folder_marked_failed(tmp_path, monkeypatch, default_stop_signals,
+                                                                     fault, message):
+    failing_at_step_200(monkeypatch, fault)
     out = tmp_path / "run"
     summary = assert_failed_with_folder(track("--robot", "duo2", "--trajectory", "line", "--out", str(out)), out,
                                         message)
