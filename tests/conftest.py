@@ -20,6 +20,15 @@ FULL_RUN = ["Ready", "Starting", "Moving", "Stopping", "Ready"]  # the FSM state
 FINAL_APPROACH = ["NoICR", "Ready", "Starting", "Stopping"]  # the FSM states of one final approach
 
 
+# s: the loop-stall watchdog (hardware.control_overrun, 0.1 s) of the runs against the fake robots, which test the
+# targets, tracking and serve, not that watchdog (its own tests in tests/test_watchdogs.py keep 0.1 s:
+# dds_bus.Bus.start_track(overrun=None)). No part of a step is slow (timed at load 6: measure, tracker step, command and streams
+# 2-25 ms each), but on 2 cores the scheduler alone left 0.13-0.38 s between two steps at load 8-13, and 0.18 s once
+# in a whole suite run beside two CPU-bound processes (load 3-3.5; a ros2_control quarter turn stopped, exit 1):
+# these tests tolerate such stalls up to 0.3 s.
+LOADED_OVERRUN = 0.3
+
+
 def with_approaches(states: list[str], summary: dict) -> list[str]:
     """`states` (ending at rest in Ready) with the run's final approaches before the last Ready."""
     return [*states[:-1], *FINAL_APPROACH * summary["final_approaches"], states[-1]]

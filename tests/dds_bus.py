@@ -38,7 +38,7 @@ from hw.ros_options import RosOptions  # noqa: E402
 from hw.ros_dds import QOS  # noqa: E402
 from hw.ros_types import Float64MultiArray, JointState, JointTrajectory, Odometry, Time, dds_topic  # noqa: E402
 
-from conftest import with_approaches  # noqa: E402
+from conftest import LOADED_OVERRUN, with_approaches  # noqa: E402
 
 DOMAINS = iter(random.Random().sample(range(1, 233), 232))
 RUNS = itertools.count()
@@ -167,6 +167,8 @@ class Spy:
         self._thread.join()
 
 
+
+
 class Bus:
     """One test's DDS domain and namespace, for a robot file (`robot`: its topics), seen from this process."""
 
@@ -214,10 +216,24 @@ class Bus:
         assert process.poll() is None, self.output("fake")
         return process
 
-    def start_track(self, *args: str) -> subprocess.Popen:
+    def start_track(self, *args: str, overrun: float | None = LOADED_OVERRUN) -> subprocess.Popen:
+        """`swmrctl track` on the bus's target and robot file, with `hardware.control_overrun` at `overrun` (None:
+        the file's own; a `--robot` among `args` is used as given)."""
         return self.start("track", "-m", "swmrctl.cli", "track", "--target", self.target, "--robot",
-                          self.robot.source, "--namespace", self.namespace, "--domain-id", str(self.domain),
+                          self.robot_file(overrun), "--namespace", self.namespace, "--domain-id", str(self.domain),
                           "--quiet", "--out", str(self.tmp / "run"), *args)
+
+    def robot_file(self, overrun: float | None = LOADED_OVERRUN) -> str:
+        """The bus's robot file, or a copy of it with `hardware.control_overrun` at `overrun`."""
+        if overrun is None:
+            return str(self.robot.source)
+        import yaml
+
+        data = yaml.safe_load(Path(self.robot.source).read_text())
+        data["hardware"]["control_overrun"] = overrun
+        path = self.tmp / f"{Path(self.robot.source).stem}-overrun-{overrun:g}.yaml"
+        path.write_text(yaml.safe_dump(data, sort_keys=False))
+        return str(path)
 
     def start_odometry_listener(self) -> subprocess.Popen:
         """An rclpy node of the ROS test venv that subscribes odometry and /tf (ros_wire_node.py), subscribed."""
@@ -531,9 +547,15 @@ def stop_tests(trajectory: Callable[[Path], Path]) -> tuple[Callable, Callable]:
         # The last joint state before the gap, found by the fake's stamps (this process's spy may lag on a busy
         # machine, its arrival times do not tell the gap).
         robot = robot_writer(states)
-        heard = [(t, m.header.stamp.seconds()) for t, m in list(states.messages)
-                 if m.sample_info.publication_handle == robot]
-        lost = next(t0 for (t0, s0), (_, s1) in zip(heard, heard[1:]) if s1 - s0 > 0.5)
+
+        def gaps() -> list[float]:
+            heard = [(t, m.header.stamp.seconds()) for t, m in list(states.messages)
+                     if m.sample_info.publication_handle == robot]
+            return [t0 for (t0, s0), (_, s1) in zip(heard, heard[1:]) if s1 - s0 > 0.5]
+
+        # (the fake publishes again 1 s after muting: on an idle machine swmrctl has exited before that)
+        wait_until(lambda: gaps(), 10)
+        lost = gaps()[0]
         measured = assert_ramped_to_rest(bus, commands, lost, bus.robot.hardware.joint_state_timeout + 0.1, states)
         assert measured["speed_at_failure"] > 0.05, measured  # it was moving
         print(f"lost joint-state stream: {measured}")

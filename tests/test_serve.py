@@ -128,12 +128,7 @@ def test_a_requested_stop_brings_the_base_to_rest_by_the_stop_planner(when):
 
 # ------------------------------------------------------------------------------- the process, on the simulator
 
-# s: the loop-stall watchdog (hardware.control_overrun, 0.1 s) of the serve runs against the fake robots, which test
-# serve and not that watchdog (tests/test_watchdogs.py does). No part of a step is slow (timed at load 6: measure,
-# tracker step, command and streams 2-25 ms each, the log's flush once a second 20-35 ms; the reference's check and
-# message are made beside the loop), but on 2 cores at load 8-13 the scheduler alone left 0.13-0.38 s between two
-# steps (a run stopped, exit 1): these tests tolerate such stalls up to 0.3 s.
-LOADED_OVERRUN = 0.3
+from conftest import LOADED_OVERRUN  # noqa: E402 (the loop-stall watchdog these runs tolerate)
 
 
 def robot_file(tmp_path, name="mpo700", **hardware) -> str:

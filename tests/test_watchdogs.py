@@ -18,7 +18,7 @@ import pytest
 
 pytest.importorskip("cyclonedds")
 
-from dds_bus import Bus, quarter_turn, wait_until  # noqa: E402  (sets CYCLONEDDS_URI)
+from dds_bus import LOADED_OVERRUN, Bus, quarter_turn, wait_until  # noqa: E402  (sets CYCLONEDDS_URI)
 
 from hw.mpo700 import Mpo700  # noqa: E402
 from hw.ros_types import Float64MultiArray, JointState, JointTrajectory, Odometry  # noqa: E402
@@ -41,11 +41,11 @@ def assert_brought_to_rest(commands) -> None:
     assert all(math.isfinite(v) for v in [*point.positions, *point.velocities])
 
 
-def start_moving(bus: Bus, *fake_args: str, track_args=()):
+def start_moving(bus: Bus, *fake_args: str, track_args=(), overrun=LOADED_OVERRUN):
     """The fake drive with `fake_args`, and `swmrctl track` on the quarter turn, moving."""
     commands = bus.spy("joint_trajectory", JointTrajectory)
     fake = bus.start_fake(*fake_args)
-    track = bus.start_track("--trajectory", str(quarter_turn(bus.tmp)), *track_args)
+    track = bus.start_track("--trajectory", str(quarter_turn(bus.tmp)), *track_args, overrun=overrun)
     wait_until(lambda: moving(commands) or track.poll() is not None, 30)
     assert track.poll() is None, bus.output("track")
     return commands, fake, track
@@ -150,7 +150,7 @@ def test_nan_drive_positions_never_reach_a_command(bus):
 def test_a_stalled_control_loop_brings_the_robot_to_rest(bus):
     """Issue 16: swmrctl stopped for 0.3 s (SIGSTOP) commanded 0.24 m/s at once on resume, from the standstill the
     driver's trajectory_timeout had brought the wheels to."""
-    commands, fake, track = start_moving(bus)
+    commands, fake, track = start_moving(bus, overrun=None)  # the watchdog at its default 0.1 s
     time.sleep(1.0)
     os.kill(track.pid, signal.SIGSTOP)
     time.sleep(0.3)
