@@ -40,3 +40,7 @@ class Backend(ABC):
     @abstractmethod
     def solve(self, w_guess: np.ndarray, p: np.ndarray) -> Solution:
         """Improve w_guess (already shifted, with node 0 set to the measured state) for parameters p."""
+
+    def reset(self) -> None:
+        """Forget what earlier solves left (a solver object, a warm start): a new Moving phase, maybe of another
+        run on the same controller (a sweep's worker, serve), must not depend on the runs before it."""

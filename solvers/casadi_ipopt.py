@@ -69,6 +69,11 @@ class CasadiIpopt(Backend):
         self._lam_x = np.zeros(ocp.nw + ocp.ng)
         self._lam_g = np.zeros(constraints.numel())
 
+    def reset(self) -> None:
+        """No multipliers from an earlier Moving phase (IPOPT's warm start is within one)."""
+        self._lam_x[:] = 0.0
+        self._lam_g[:] = 0.0
+
     def solve(self, w_guess: np.ndarray, p: np.ndarray) -> Solution:
         t0 = time.perf_counter()
         x0 = np.concatenate([w_guess, np.zeros(self.ocp.ng)])

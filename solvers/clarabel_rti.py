@@ -35,6 +35,9 @@ class ClarabelRti(Backend):
         # less than 1e-9 (static regularisation keeps the KKT factorisation accurate on its own).
         self.settings.iterative_refinement_enable = False
 
+    def reset(self) -> None:
+        self._solver = None  # its equilibration was made from the first problem it was built with
+
     def _matrices(self, P_nz, A_nz):
         lay = self.layout
         P = sparse.csc_matrix((P_nz, lay.P_row, lay.P_colind), shape=lay.P_shape)

@@ -220,6 +220,12 @@ class DaqpRti(Backend):
         self.model.soft_weights(rho_l=reciprocal_quadratic, rho_u=reciprocal_quadratic, w_l=linear, w_u=linear)
         self._ready = True
 
+    def reset(self) -> None:
+        """A new model and no active set: the warm start is within one Moving phase only."""
+        self.sense[:] = 0
+        self.model = daqp.Model()
+        self._ready = False
+
     def solve(self, w_guess: np.ndarray, p: np.ndarray) -> Solution:
         t0 = time.perf_counter()
         definite = self._condensed_qp(w_guess, p)

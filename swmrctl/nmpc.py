@@ -104,6 +104,10 @@ class Nmpc:
         """Start a new Moving phase with the wheels' branch signs fixed (constraint (8))."""
         self.signs = np.asarray(signs, dtype=float)
         self._plan = None
+        self._plan_age = 0.0
+        reset = getattr(self.backend, "reset", None)  # (Backend.reset; a wrapper or a test's stand-in may have none)
+        if reset is not None:
+            reset()
 
     def plan_input(self) -> np.ndarray | None:
         """The last plan's input at the current time, or None when it has run out."""
