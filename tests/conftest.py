@@ -27,6 +27,10 @@ FINAL_APPROACH = ["NoICR", "Ready", "Starting", "Stopping"]  # the FSM states of
 # in a whole suite run beside two CPU-bound processes (load 3-3.5; a ros2_control quarter turn stopped, exit 1):
 # these tests tolerate such stalls up to 0.3 s.
 LOADED_OVERRUN = 0.3
+# s: likewise the lost-joint-state watchdog (hardware.joint_state_timeout, 0.1 s) of those runs: beside two
+# CPU-bound processes the fake ros2_control base once published nothing for 0.13 s (a quarter turn stopped, exit 1).
+# The tests of that watchdog keep 0.1 s (start_track(state_timeout=None)).
+LOADED_STATE_TIMEOUT = 0.3
 
 
 def with_approaches(states: list[str], summary: dict) -> list[str]:

@@ -38,7 +38,7 @@ from hw.ros_options import RosOptions  # noqa: E402
 from hw.ros_dds import QOS  # noqa: E402
 from hw.ros_types import Float64MultiArray, JointState, JointTrajectory, Odometry, Time, dds_topic  # noqa: E402
 
-from conftest import LOADED_OVERRUN, with_approaches  # noqa: E402
+from conftest import LOADED_OVERRUN, LOADED_STATE_TIMEOUT, with_approaches  # noqa: E402
 
 DOMAINS = iter(random.Random().sample(range(1, 233), 232))
 RUNS = itertools.count()
@@ -216,22 +216,27 @@ class Bus:
         assert process.poll() is None, self.output("fake")
         return process
 
-    def start_track(self, *args: str, overrun: float | None = LOADED_OVERRUN) -> subprocess.Popen:
-        """`swmrctl track` on the bus's target and robot file, with `hardware.control_overrun` at `overrun` (None:
-        the file's own; a `--robot` among `args` is used as given)."""
+    def start_track(self, *args: str, overrun: float | None = LOADED_OVERRUN,
+                    state_timeout: float | None = LOADED_STATE_TIMEOUT) -> subprocess.Popen:
+        """`swmrctl track` on the bus's target and robot file, with `hardware.control_overrun` at `overrun` and
+        `hardware.joint_state_timeout` at `state_timeout` (None: the file's own; a `--robot` among `args` is used
+        as given)."""
         return self.start("track", "-m", "swmrctl.cli", "track", "--target", self.target, "--robot",
-                          self.robot_file(overrun), "--namespace", self.namespace, "--domain-id", str(self.domain),
-                          "--quiet", "--out", str(self.tmp / "run"), *args)
+                          self.robot_file(overrun, state_timeout), "--namespace", self.namespace, "--domain-id",
+                          str(self.domain), "--quiet", "--out", str(self.tmp / "run"), *args)
 
-    def robot_file(self, overrun: float | None = LOADED_OVERRUN) -> str:
-        """The bus's robot file, or a copy of it with `hardware.control_overrun` at `overrun`."""
-        if overrun is None:
+    def robot_file(self, overrun: float | None = LOADED_OVERRUN,
+                   state_timeout: float | None = LOADED_STATE_TIMEOUT) -> str:
+        """The bus's robot file, or a copy of it with `hardware.control_overrun` and `joint_state_timeout` set."""
+        if overrun is None and state_timeout is None:
             return str(self.robot.source)
         import yaml
 
         data = yaml.safe_load(Path(self.robot.source).read_text())
-        data["hardware"]["control_overrun"] = overrun
-        path = self.tmp / f"{Path(self.robot.source).stem}-overrun-{overrun:g}.yaml"
+        for key, value in (("control_overrun", overrun), ("joint_state_timeout", state_timeout)):
+            if value is not None:
+                data["hardware"][key] = value
+        path = self.tmp / f"{Path(self.robot.source).stem}-loaded-{overrun}-{state_timeout}.yaml"
         path.write_text(yaml.safe_dump(data, sort_keys=False))
         return str(path)
 
@@ -538,7 +543,7 @@ def stop_tests(trajectory: Callable[[Path], Path]) -> tuple[Callable, Callable]:
         commands, states = drive_command_spy(bus), bus.spy("joint_states", JointState)
         odometry = bus.spy("odom", Odometry)
         fake = bus.start_fake("--fault", "mute:1.0", "--fault-after", "1e9")
-        track = bus.start_track("--trajectory", str(trajectory(bus.tmp)))
+        track = bus.start_track("--trajectory", str(trajectory(bus.tmp)), state_timeout=None)  # that watchdog's test
         wait_until_travelled(odometry, track)
         fake.send_signal(signal.SIGUSR1)  # mute from now on
         assert track.wait(timeout=60) == 1, bus.output("track")

@@ -201,17 +201,17 @@ test_a_lost_joint_state_stream_ramps_the_robot_to_rest, test_a_failing_controlle
 # --------------------------------------------------------------------------------------------- safety
 
 
-def start_moving(bus, *fake_args: str) -> tuple[Spy, subprocess.Popen, subprocess.Popen]:
+def start_moving(bus, *fake_args: str, **loaded) -> tuple[Spy, subprocess.Popen, subprocess.Popen]:
     commands = bus.spy("joint_trajectory", JointTrajectory)
     fake = bus.start_fake(*fake_args)
-    track = bus.start_track("--trajectory", "circle-tangent")
+    track = bus.start_track("--trajectory", "circle-tangent", **loaded)
     wait_until(lambda: moving(commands) or track.poll() is not None, 30)
     assert track.poll() is None, bus.output("track")
     return commands, fake, track
 
 
 def test_lost_joint_states_stop_the_robot(bus):
-    commands, fake, track = start_moving(bus)
+    commands, fake, track = start_moving(bus, state_timeout=None)  # the watchdog at its 0.1 s
     killed = time.monotonic()
     fake.kill()
     assert track.wait(timeout=30) == 1

@@ -171,18 +171,19 @@ test_a_lost_joint_state_stream_ramps_the_base_to_rest, test_a_failing_controller
 # ------------------------------------------------------------------------------------------------- safety
 
 
-def start_moving(bus, *fake_args: str, robot: str | None = None):
+def start_moving(bus, *fake_args: str, robot: str | None = None, **loaded):
     spies = bus.spy("steering_commands", Float64MultiArray), bus.spy("drive_commands", Float64MultiArray), \
         bus.spy("joint_states", JointState)
     fake = bus.start_fake(*fake_args, robot=robot)
-    track = bus.start_track("--trajectory", str(quarter_turn(bus.tmp)), *(("--robot", robot) if robot else ()))
+    track = bus.start_track("--trajectory", str(quarter_turn(bus.tmp)), *(("--robot", robot) if robot else ()),
+                            **loaded)
     wait_until(lambda: moving(spies[1]) or track.poll() is not None, 30)
     assert track.poll() is None, bus.output("track")
     return spies, fake, track
 
 
 def test_silent_joint_states_stop_the_base(bus):
-    (steering, drive, states), fake, track = start_moving(bus)
+    (steering, drive, states), fake, track = start_moving(bus, state_timeout=None)  # the watchdog at its 0.1 s
     killed = time.monotonic()
     fake.kill()
     assert track.wait(timeout=30) == 1
